@@ -1,0 +1,1 @@
+"""The CEI driver model: pure numpy/CasADi, never imports SUMO."""

@@ -1,0 +1,202 @@
+"""Typed, frozen parameter sets of the CEI merging model and its simulation.
+
+Defaults are the paper's values (Siebinga et al., IV 2025, Table I and section II) or,
+where the paper gives none, the defaults recorded in ``shared/SPEC.md``. Every field's
+unit is in its name or its docstring. All quantities are SI (m, s, m/s, rad).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
+
+STEP_S = 0.02
+"""Simulation and planning step of the paper (50 Hz), s."""
+
+DESIRED_SPEED_MPS = 27.8
+"""Shared desired speed of both drivers (100 km/h), m/s."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Vehicle geometry and limits, Table I. The reference point is the vehicle centre."""
+
+    length_m: float = 4.4
+    width_m: float = 1.8
+    wheelbase_m: float = 3.0
+    max_accel_mps2: float = 1.5
+    """Acceleration at ``u_a = 1``."""
+    max_decel_mps2: float = 6.0
+    """Deceleration at ``u_d = 1`` (positive number)."""
+    max_steer_rad: float = math.radians(10.0)
+    """Steering angle at ``|u_s| = 1``."""
+
+    @property
+    def l_r_m(self) -> float:
+        """Centre to rear axle (``l_r = l_f = wheelbase / 2``), m."""
+        return self.wheelbase_m / 2.0
+
+    @property
+    def l_f_m(self) -> float:
+        """Centre to front axle, m."""
+        return self.wheelbase_m / 2.0
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    """The merge road in the merge frame (SPEC section 1).
+
+    ``y`` is longitudinal (0 at the start of the merge lane), ``x`` lateral: through-lane
+    centre at 0, merge-lane centre at ``+lane_width_m``.
+    """
+
+    lane_width_m: float = 3.5
+    merge_lane_length_m: float = 300.0
+    """``l_ml``: the merge lane ends at ``y = l_ml``."""
+    road_length_m: float = 450.0
+    """The through road ends at ``y = road_length_m``."""
+
+    @property
+    def lane_centres_m(self) -> tuple[float, float]:
+        """Lateral centres of (through lane, merge lane), m."""
+        return (0.0, self.lane_width_m)
+
+
+@dataclass(frozen=True)
+class PurePursuitParams:
+    """Pure-pursuit lateral controller (SPEC section 2), rear-axle reference."""
+
+    min_lookahead_m: float = 10.0
+    """Lower bound of the look-ahead distance ``L_d``, m."""
+    lookahead_time_s: float = 1.4
+    """``L_d = max(min_lookahead_m, lookahead_time_s * v)``, s."""
+
+
+@dataclass(frozen=True)
+class CommunicationParams:
+    """Observation of the other vehicle, eq. (2) and SPEC section 3."""
+
+    memory_s: float = 0.25
+    """Length of the velocity/acceleration memory; 12 samples at 50 Hz incl. the current one."""
+    alpha_v: float = 0.3
+    """Scale of the Wiener noise on observed velocity, m/s per unit W."""
+    alpha_a: float = 0.1
+    """Scale of the Wiener noise on observed acceleration, m/s^2 per unit W."""
+    noise: Literal["wiener", "ou"] = "wiener"
+    """``wiener`` (the paper) or ``ou``: a mean-reverting Ornstein-Uhlenbeck variant."""
+    ou_reversion_per_s: float = 0.5
+    """Mean-reversion rate of the ``ou`` variant, 1/s (unused for ``wiener``)."""
+
+
+@dataclass(frozen=True)
+class BeliefParams:
+    """Belief about the other vehicle, eqs. (3)-(7) and SPEC section 4."""
+
+    comfortable_accel_mps2: float = 1.0
+    """``a_c`` of eq. (4), ``sigma = a_c t^2 / 2``; a calibration parameter, not in the paper."""
+    heading_threshold_rad: float = 0.02
+    """``theta_t``: a lane change is believed in progress when ``|theta - pi/2| > theta_t``."""
+    lane_change_duration_s: float = 3.0
+    """``dt_lc`` of eq. (5) for a lane change in progress, s."""
+    lane_change_duration_not_started_s: float = 5.0
+    """``dt_lc`` for a merging vehicle that has not started its lane change, s."""
+    merge_probability_scale: float = 4.0
+    """The factor 4 of eq. (7)."""
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the planning cost, eq. (1) (SPEC section 6). Calibration parameters."""
+
+    speed: float = 1.0
+    """``lambda_1``, on ``(v - v_d)^2`` [(m/s)^-2]."""
+    heading: float = 10.0
+    """``lambda_2``, on ``(theta - theta_d)^2`` [rad^-2]."""
+    steer_jerk: float = 1.0e3
+    """``lambda_3``, on ``(Delta^3 phi)^2``, the third difference of the steering angle per
+    input block [rad^-2]; scaled to the block length ``h`` by the planner."""
+    merge_incentive: float = 1.0
+    """``lambda_4``, on the leave-the-merge-lane sigmoid (merging vehicle only)."""
+    accel_brake_overlap: float = 1.0e-3
+    """Tiny penalty on ``u_a * u_d`` so that throttle and brake are never used at once."""
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Satisficing CasADi planner, SPEC section 6."""
+
+    horizon_s: float = 7.0
+    """Plan horizon ``T``, s."""
+    block_s: float = STEP_S
+    """Input block length ``h``: one input triple is held for ``h`` seconds. The default, one
+    input per 50 Hz step, is the paper's formulation; must be a multiple of the step."""
+    constraint_fraction: float = 0.75
+    """Risk constraint of a normal replan, as a fraction of ``rho``."""
+    retry_fraction: float = 0.95
+    """Looser constraint used on the step after an emergency plan, fraction of ``rho``."""
+    max_iter: int = 150
+    """IPOPT iteration cap per solve (never a wall-time cap: determinism)."""
+    tol: float = 1.0e-4
+    """IPOPT tolerance."""
+    weights: CostWeights = field(default_factory=CostWeights)
+    multi_start: bool = True
+    """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses
+    when the warm-started solve is not accepted (one guess per tactical side)."""
+    retry_delay_s: float = 0.0
+    """Minimum time between two failed replans (0 = off, the paper's rule)."""
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """One CEI driver: its risk threshold, goals and sub-model parameters."""
+
+    rho: float = 0.65
+    """Risk threshold ``rho`` in [0, 1]."""
+    is_merging: bool = False
+    """True for the merge-lane driver: only it gets the merge incentive of eq. (1)."""
+    desired_speed_mps: float = DESIRED_SPEED_MPS
+    """``v_d``, shared by both drivers."""
+    desired_heading_rad: float = math.pi / 2
+    """``theta_d``: along the road."""
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    track: TrackParams = field(default_factory=TrackParams)
+    communication: CommunicationParams = field(default_factory=CommunicationParams)
+    belief: BeliefParams = field(default_factory=BeliefParams)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    pure_pursuit: PurePursuitParams = field(default_factory=PurePursuitParams)
+
+
+def override(params: Any, values: dict[str, Any], where: str = "") -> Any:
+    """Return a copy of a (nested) parameter dataclass with ``values`` replaced.
+
+    ``values`` maps field names to values; a nested dataclass field takes a dict.
+    Unknown names and wrong types raise ``ValueError`` naming ``where.field`` and the value.
+    """
+    known = {f.name: f for f in fields(params)}
+    changes: dict[str, Any] = {}
+    for key, value in values.items():
+        path = f"{where}.{key}" if where else key
+        if key not in known:
+            raise ValueError(f"{path}: unknown parameter (expected one of {', '.join(sorted(known))})")
+        current = getattr(params, key)
+        if hasattr(current, "__dataclass_fields__"):
+            if not isinstance(value, dict):
+                raise ValueError(f"{path}: expected a table of parameters, got {value!r}")
+            changes[key] = override(current, value, path)
+            continue
+        if isinstance(current, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{path}: expected true/false, got {value!r}")
+        elif isinstance(current, (int, float)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{path}: expected a number, got {value!r}")
+            value = type(current)(value) if isinstance(current, float) else value
+            if isinstance(current, int) and not isinstance(value, int):
+                raise ValueError(f"{path}: expected an integer, got {value!r}")
+            if not math.isfinite(float(value)):
+                raise ValueError(f"{path}: expected a finite number, got {value!r}")
+        elif isinstance(current, str) and not isinstance(value, str):
+            raise ValueError(f"{path}: expected a string, got {value!r}")
+        changes[key] = value
+    return replace(params, **changes)
