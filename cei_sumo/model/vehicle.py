@@ -58,22 +58,25 @@ def rk4(state, inputs, vehicle: VehicleParams, dt_s: float = STEP_S, xp=NUMPY):
     )
 
 
-def step(state: np.ndarray, inputs: np.ndarray, vehicle: VehicleParams, dt_s: float = STEP_S) -> np.ndarray:
-    """Advance numpy states ``(..., 4)`` by one step under inputs ``(..., 3)``; ``v >= 0``.
+def clipped_step(state, inputs, vehicle: VehicleParams, dt_s: float = STEP_S, xp=NUMPY):
+    """What the simulator does in one step, on tuples (numpy arrays or CasADi symbols).
 
-    Inputs are clipped to their ranges. The speed is clamped at 0 after the step (a vehicle
-    braking to a stop stays stopped; it never reverses).
+    Inputs are clipped to their ranges, the state is advanced by :func:`rk4` and the speed
+    is clamped at 0 after the step (a vehicle braking to a stop stays stopped; it never
+    reverses).
     """
-    u = np.asarray(inputs, dtype=float)
-    u = np.stack(
-        [np.clip(u[..., 0], 0.0, 1.0), np.clip(u[..., 1], 0.0, 1.0), np.clip(u[..., 2], -1.0, 1.0)],
-        axis=-1,
-    )
+    u_a, u_d, u_s = inputs
+    u = (xp.fmin(xp.fmax(u_a, 0.0), 1.0), xp.fmin(xp.fmax(u_d, 0.0), 1.0), xp.fmin(xp.fmax(u_s, -1.0), 1.0))
+    x, y, th, v = rk4(state, u, vehicle, dt_s, xp)
+    return (x, y, th, xp.fmax(v, 0.0))
+
+
+def step(state: np.ndarray, inputs: np.ndarray, vehicle: VehicleParams, dt_s: float = STEP_S) -> np.ndarray:
+    """Advance numpy states ``(..., 4)`` by one step under inputs ``(..., 3)``: :func:`clipped_step`."""
     s = np.asarray(state, dtype=float)
-    new = rk4(tuple(np.moveaxis(s, -1, 0)), tuple(np.moveaxis(u, -1, 0)), vehicle, dt_s)
-    out = np.stack(new, axis=-1)
-    out[..., 3] = np.maximum(out[..., 3], 0.0)
-    return out
+    u = np.asarray(inputs, dtype=float)
+    new = clipped_step(tuple(np.moveaxis(s, -1, 0)), tuple(np.moveaxis(u, -1, 0)), vehicle, dt_s)
+    return np.stack(new, axis=-1)
 
 
 def pure_pursuit_steer(
@@ -128,10 +131,61 @@ def rollout(
     states[:, 0] = s
     for i in range(n_steps):
         cur = states[:, i]
-        us = pure_pursuit_steer(tuple(cur.T), tx, vehicle, pursuit)
-        u = np.stack([ua, ud, us], axis=-1)
-        # a stopped vehicle does not keep braking (no reversing, SPEC section 2)
-        u[:, 1] = np.where(cur[:, 3] <= 0.0, 0.0, u[:, 1])
-        inputs[:, i] = u
-        states[:, i + 1] = step(cur, u, vehicle, dt_s)
+        u = pursuit_inputs(tuple(cur.T), ua, ud, tx, vehicle, pursuit)
+        inputs[:, i] = np.stack(u, axis=-1)
+        states[:, i + 1] = np.stack(clipped_step(tuple(cur.T), u, vehicle, dt_s), axis=-1)
     return states, inputs
+
+
+def pursuit_inputs(state, u_accel, u_brake, target_x_m, vehicle: VehicleParams, pursuit: PurePursuitParams,
+                   xp=NUMPY):
+    """Inputs of a pure-pursuit roll-out step: constant ``u_a``, ``u_d`` (no braking once
+    stopped: no reversing, SPEC section 2) and pursuit steering toward ``target_x_m``."""
+    u_s = pure_pursuit_steer(state, target_x_m, vehicle, pursuit, xp)
+    stopped = state[3] <= 0.0
+    u_d = u_brake * (1.0 - stopped) if xp is NUMPY else xp_if_else(stopped, 0.0, u_brake)
+    return (u_accel + 0.0 * u_s, u_d + 0.0 * u_s, u_s)
+
+
+def xp_if_else(cond, a, b):
+    import casadi as ca
+
+    return ca.if_else(cond, a, b)
+
+
+class CasadiRollouts:
+    """Compiled roll-outs of the same step (:func:`clipped_step`, :func:`pursuit_inputs`).
+
+    The planner needs hundreds of steps rolled out many times per replan (initial guesses,
+    emergency candidates, re-checking a solution as it will be executed); a Python loop
+    costs ~10 ms, a CasADi ``mapaccum`` ~0.1 ms. Same formulas, evaluated in C.
+    """
+
+    def __init__(self, vehicle: VehicleParams, pursuit: PurePursuitParams, n_steps: int, dt_s: float = STEP_S):
+        import casadi as ca
+
+        from .mathns import CASADI
+
+        self.n_steps = n_steps
+        s = ca.SX.sym("s", 4)
+        u = ca.SX.sym("u", 3)
+        nxt = ca.vertcat(*clipped_step(tuple(s[i] for i in range(4)), tuple(u[i] for i in range(3)), vehicle, dt_s, CASADI))
+        one = ca.Function("open_loop_step", [s, u], [nxt])
+        self._open_loop = one.mapaccum("open_loop", n_steps)
+        cmd = ca.SX.sym("cmd", 3)  # u_a, u_d, target x
+        ui = pursuit_inputs(tuple(s[i] for i in range(4)), cmd[0], cmd[1], cmd[2], vehicle, pursuit, CASADI)
+        ui_v = ca.vertcat(*ui)
+        nxt_p = ca.vertcat(*clipped_step(tuple(s[i] for i in range(4)), ui, vehicle, dt_s, CASADI))
+        pstep = ca.Function("pursuit_step", [s, cmd], [nxt_p, ui_v])
+        self._pursuit = pstep.mapaccum("pursuit", n_steps, [0], [0])
+
+    def open_loop(self, state0: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """States ``(n+1, 4)`` (first = ``state0``) of inputs ``(n, 3)`` applied open loop."""
+        out = np.asarray(self._open_loop(state0, inputs.T)).T
+        return np.vstack([state0, out])
+
+    def pursuit(self, state0: np.ndarray, u_accel: float, u_brake: float, target_x_m: float):
+        """States ``(n+1, 4)`` and inputs ``(n, 3)`` of a constant-input pure-pursuit roll-out."""
+        cmd = np.tile([[u_accel], [u_brake], [target_x_m]], (1, self.n_steps))
+        states, inputs = self._pursuit(state0, cmd)
+        return np.vstack([state0, np.asarray(states).T]), np.asarray(inputs).T

@@ -1,0 +1,134 @@
+"""Command line: ``cei-sumo run | batch | net build``.
+
+Bad input (a value out of range, a missing or malformed file, a network without a merge
+lane) prints one line naming what is wrong and exits with code 2; ``--debug`` shows the
+traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+RUN_OPTION_OF_FIELD = {
+    "gap_m": "--gap",
+    "dv_kmh": "--dv",
+    "rho_merge": "--rho-merge",
+    "rho_through": "--rho-through",
+    "max_time_s": "--max-time",
+    "merge_controller": "--controller",
+    "through_controller": "--controller",
+}
+
+
+class InputError(Exception):
+    """Bad user input: reported as one line, exit code 2."""
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .simulation import RunConfig, describe, run
+
+    if args.network is not None and not Path(args.network).is_file():
+        raise InputError(f"--network: no such file: {args.network}")
+    controller = args.controller
+    config = RunConfig(
+        gap_m=args.gap,
+        dv_kmh=args.dv,
+        seed=args.seed,
+        rho_merge=args.rho_merge,
+        rho_through=args.rho_through,
+        network=args.network,
+        merge_controller=controller,
+        through_controller=controller,
+        scripted_lane_change_y_m=args.lane_change_at,
+        max_time_s=args.max_time,
+        gui=args.gui,
+    )
+    try:
+        config.validate()
+    except ValueError as exc:
+        name, _, rest = str(exc).partition(":")
+        raise InputError(f"{RUN_OPTION_OF_FIELD.get(name, name)}:{rest}") from exc
+    result = run(config)
+    result.write(args.out)
+    print(describe(result.summary))
+    print(f"wrote {Path(args.out) / 'trace.parquet'} and {Path(args.out) / 'summary.json'}")
+    return 0
+
+
+def _net_build(args: argparse.Namespace) -> int:
+    from .sumo.network import build_network, default_network, read_merge_network
+
+    source = Path(args.source) if args.source else default_network().parent
+    out = build_network(source, args.output)
+    frame = read_merge_network(out)
+    print(f"built {out}: lane width {frame.lane_width_m:g} m, merge lane {frame.merge_lane_length_m:g} m, "
+          f"through road {frame.road_length_m:g} m")
+    return 0
+
+
+def _batch(args: argparse.Namespace) -> int:
+    from .batch import main as batch_main
+
+    return batch_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cei-sumo", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run one merge (the paper's default condition) and write its trace")
+    r.add_argument("--gap", type=float, default=30.0, help="initial bumper-to-bumper gap, m (default 30)")
+    r.add_argument("--dv", type=float, default=30.0, help="merging vehicle slower by, km/h (default 30)")
+    r.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    r.add_argument("--rho-merge", type=float, default=0.625, help="merging driver's risk threshold")
+    r.add_argument("--rho-through", type=float, default=0.65, help="through driver's risk threshold")
+    r.add_argument("--network", default=None, help="a .net.xml with a merge lane (default: networks/merge)")
+    r.add_argument("--out", default="results/run", help="output folder (default results/run)")
+    r.add_argument("--controller", default="cei", choices=["cei", "keep-lane"],
+                   help="driver of both vehicles (default cei; keep-lane = keep speed and lane)")
+    r.add_argument("--lane-change-at", type=float, default=None, metavar="Y",
+                   help="keep-lane only: the merging vehicle changes lanes from y = Y m on")
+    r.add_argument("--max-time", type=float, default=60.0, help="stop after this many simulated s")
+    r.add_argument("--gui", action="store_true", help="watch in sumo-gui (through TraCI)")
+    r.set_defaults(func=_run)
+
+    net = sub.add_parser("net", help="merge networks")
+    net_sub = net.add_subparsers(dest="net_command", required=True)
+    nb = net_sub.add_parser("build", help="rebuild a merge network with netconvert")
+    nb.add_argument("source", nargs="?", default=None, help="folder with *.nod.xml/*.edg.xml (default networks/merge)")
+    nb.add_argument("-o", "--output", default=None, help="output .net.xml (default: beside the sources)")
+    nb.set_defaults(func=_net_build)
+
+    b = sub.add_parser("batch", help="run a scenario file's experiment")
+    b.add_argument("scenario", help="scenario TOML file")
+    b.add_argument("--out", required=True, help="results folder (re-run to resume)")
+    b.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    b.add_argument("--engine", choices=["processes", "dask"], default="processes")
+    b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    b.add_argument("--limit", type=int, default=None, help="run only the first N runs of the expansion")
+    b.set_defaults(func=_batch)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (InputError, ValueError, FileNotFoundError) as exc:
+        if args.debug:
+            raise
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"cei-sumo: error: {message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("cei-sumo: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,298 @@
+"""One run: a run configuration and a seed → SUMO + two drivers → trace and outcome.
+
+Initial conditions are the paper's (SPEC section 7): the merging vehicle's centre
+``merge_distance_to_end_m`` (130 m) before the end of the merge lane; the through vehicle
+behind it with a bumper-to-bumper gap of ``gap_m`` at ``through_speed_mps`` (27.8 m/s);
+the merging vehicle ``dv_kmh`` slower; both at a lateral offset drawn from
+``U(-lateral_jitter_m, +lateral_jitter_m)`` around their lane centre. The run stops when
+the first vehicle's centre reaches the end of the through road, on a collision (our own
+oriented-rectangle check), or after ``max_time_s``.
+
+Randomness: one ``numpy.random.SeedSequence(seed)`` is spawned into independent streams
+(lateral jitter, and one per driver), so a run is reproducible from its seed alone.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import __version__
+from .controller import ControlledVehicle, PairController
+from .metrics import outcome
+from .model.geometry import vehicles_collide
+from .model.keep_lane import KeepLaneDriver
+from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, override
+from .sumo.bridge import SumoBridge
+from .sumo.network import MergeFrame, default_network, read_merge_network
+
+CONTROLLERS = ("cei", "keep-lane")
+ROLES = ("merge", "through")
+SUMO_POSITION_TOLERANCE_M = 0.01
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines one run. Frozen and hashable; units in the names."""
+
+    gap_m: float = 30.0
+    """Initial bumper-to-bumper gap, through vehicle behind the merging vehicle, m."""
+    dv_kmh: float = 30.0
+    """How much slower the merging vehicle starts than the through vehicle, km/h."""
+    seed: int = 0
+    rho_merge: float = 0.625
+    """Risk threshold of the merging driver."""
+    rho_through: float = 0.65
+    """Risk threshold of the through driver."""
+    network: str | None = None
+    """Path of a ``.net.xml`` with a merge lane; ``None`` = the packaged merge network."""
+    step_s: float = STEP_S
+    merge_distance_to_end_m: float = 130.0
+    """Merging vehicle's centre: this far before the end of the merge lane, m."""
+    through_speed_mps: float = DESIRED_SPEED_MPS
+    lateral_jitter_m: float = 0.1
+    """Half-width of the uniform lateral start offset around the lane centre, m."""
+    merge_controller: str = "cei"
+    through_controller: str = "cei"
+    scripted_lane_change_y_m: float | None = None
+    """For a ``keep-lane`` merging vehicle: change into the through lane from this ``y`` on."""
+    merge_params: tuple = ()
+    """CEI parameter overrides of the merging driver, as ``((name, value), …)`` (nested
+    dataclass fields as dicts), applied to :class:`~cei_sumo.params.DriverParams`."""
+    through_params: tuple = ()
+    max_time_s: float = 60.0
+    gui: bool = False
+    backend: str = "libsumo"
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field and the bad value."""
+        checks = [
+            ("gap_m", self.gap_m >= 0 and math.isfinite(self.gap_m), "a gap >= 0 m"),
+            ("dv_kmh", math.isfinite(self.dv_kmh) and self.dv_kmh < self.through_speed_mps * 3.6,
+             "a speed difference below the through vehicle's speed"),
+            ("rho_merge", 0 < self.rho_merge <= 1, "a risk threshold in (0, 1]"),
+            ("rho_through", 0 < self.rho_through <= 1, "a risk threshold in (0, 1]"),
+            ("step_s", 0 < self.step_s <= 0.1, "a step in (0, 0.1] s"),
+            ("merge_distance_to_end_m", self.merge_distance_to_end_m > 0, "a distance > 0 m"),
+            ("through_speed_mps", self.through_speed_mps > 0, "a speed > 0 m/s"),
+            ("lateral_jitter_m", 0 <= self.lateral_jitter_m < 1.0, "a jitter in [0, 1) m"),
+            ("max_time_s", self.max_time_s > 0, "a duration > 0 s"),
+            ("merge_controller", self.merge_controller in CONTROLLERS, f"one of {CONTROLLERS}"),
+            ("through_controller", self.through_controller in CONTROLLERS, f"one of {CONTROLLERS}"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
+        for role in ROLES:
+            self.driver_params(role)  # unknown/ill-typed overrides raise here
+
+    def driver_params(self, role: str) -> DriverParams:
+        """The :class:`DriverParams` of one role, overrides applied."""
+        base = DriverParams(
+            rho=self.rho_merge if role == "merge" else self.rho_through,
+            is_merging=role == "merge",
+            desired_speed_mps=self.through_speed_mps,
+        )
+        values = dict(self.merge_params if role == "merge" else self.through_params)
+        return override(base, _thaw(values), where=f"{role}_params")
+
+
+def _thaw(values: dict) -> dict:
+    return {k: _thaw(dict(v)) if isinstance(v, tuple) and v and isinstance(v[0], tuple) else v
+            for k, v in values.items()}
+
+
+@dataclass
+class RunResult:
+    """A finished run: its trace (long table) and summary (parameters + outcome)."""
+
+    trace: pd.DataFrame
+    summary: dict = field(default_factory=dict)
+
+    def write(self, out_dir: str | os.PathLike) -> None:
+        """Write ``trace.parquet`` and ``summary.json`` atomically into ``out_dir``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        write_parquet_atomic(self.trace, out / "trace.parquet")
+        tmp = out / f".summary.json.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps(self.summary, indent=2, default=_json_default) + "\n")
+        os.replace(tmp, out / "summary.json")
+
+
+def write_parquet_atomic(df: pd.DataFrame, path: Path) -> None:
+    """Write a DataFrame to Parquet via a temporary file and an atomic rename."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.bool_):
+        return bool(value)
+    raise TypeError(f"not JSON serialisable: {value!r}")
+
+
+def initial_states(config: RunConfig, frame: MergeFrame, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """The paper's initial conditions (SPEC section 7), merge frame, vehicle centres."""
+    length = DriverParams().vehicle.length_m
+    y_merge = frame.merge_lane_length_m - config.merge_distance_to_end_m
+    y_through = y_merge - config.gap_m - length
+    v_through = config.through_speed_mps
+    v_merge = v_through - config.dv_kmh / 3.6
+    jitter = rng.uniform(-config.lateral_jitter_m, config.lateral_jitter_m, size=2)
+    heading = math.pi / 2
+    return {
+        "merge": np.array([frame.lane_width_m + jitter[0], y_merge, heading, v_merge]),
+        "through": np.array([0.0 + jitter[1], y_through, heading, v_through]),
+    }
+
+
+def make_driver(role: str, config: RunConfig, params: DriverParams, rng: np.random.Generator,
+                other_initial_speed_mps: float):
+    """The driver of one role, by the configured controller name."""
+    controller = config.merge_controller if role == "merge" else config.through_controller
+    lane_x = params.track.lane_width_m if role == "merge" else 0.0
+    if controller == "keep-lane":
+        change_at = config.scripted_lane_change_y_m if role == "merge" else None
+        return KeepLaneDriver(lane_x, params.vehicle, params.pure_pursuit, change_at_y_m=change_at)
+    from .model.driver import CEIDriver
+
+    return CEIDriver(params, rng, other_initial_speed_mps=other_initial_speed_mps, step_s=config.step_s)
+
+
+def _trace_row(t: float, role: str, cv: ControlledVehicle, sumo_state, params: DriverParams) -> dict:
+    x, y, heading, speed = cv.state
+    row = {
+        "t": t,
+        "vehicle": role,
+        "x": x,
+        "y": y,
+        "heading": heading,
+        "speed": speed,
+        "accel": params.vehicle.max_accel_mps2 * cv.inputs[0] - params.vehicle.max_decel_mps2 * cv.inputs[1],
+        "steer": cv.inputs[2] * params.vehicle.max_steer_rad,
+        "lane": "merge" if x >= params.track.lane_width_m / 2 else "through",
+        "u_accel": cv.inputs[0],
+        "u_brake": cv.inputs[1],
+        "u_steer": cv.inputs[2],
+        "sumo_x": sumo_state.x_m if sumo_state else math.nan,
+        "sumo_y": sumo_state.y_m if sumo_state else math.nan,
+        "sumo_heading": sumo_state.heading_rad if sumo_state else math.nan,
+        "sumo_lane": sumo_state.lane_index if sumo_state else -1,
+    }
+    trace = getattr(cv.driver, "trace", None)
+    if trace is not None:
+        row.update(trace())
+    return row
+
+
+def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
+    """Run one merge in SUMO and return its trace and summary."""
+    config.validate()
+    wall0 = time.perf_counter()
+    frame = frame or read_merge_network(config.network or default_network())
+    seeds = np.random.SeedSequence(config.seed).spawn(3)
+    rng_jitter, rng_merge, rng_through = (np.random.default_rng(s) for s in seeds)
+    states = initial_states(config, frame, rng_jitter)
+    params = {role: config.driver_params(role) for role in ROLES}
+    track = frame.track()
+    params = {role: override(p, {"track": {"lane_width_m": track.lane_width_m,
+                                            "merge_lane_length_m": track.merge_lane_length_m,
+                                            "road_length_m": track.road_length_m}})
+              for role, p in params.items()}
+    drivers = {
+        "merge": make_driver("merge", config, params["merge"], rng_merge, states["through"][3]),
+        "through": make_driver("through", config, params["through"], rng_through, states["merge"][3]),
+    }
+    vehicles = {role: ControlledVehicle(role, drivers[role], states[role], params[role].vehicle) for role in ROLES}
+    bridge = SumoBridge(frame, backend=config.backend, gui=config.gui, step_s=config.step_s, seed=config.seed)
+    rows: list[dict] = []
+    end_reason = "max_time"
+    collision = False
+    sumo_collisions = 0
+    max_sumo_error = 0.0
+    n_steps = int(round(config.max_time_s / config.step_s))
+    with bridge:
+        pair = PairController(bridge, vehicles["merge"], vehicles["through"])
+        pair.insert()
+        bridge.step()
+        for k in range(n_steps + 1):
+            t = k * config.step_s
+            seen = {}
+            for role, cv in zip(ROLES, pair.vehicles):
+                front_y = cv.state[1] + cv.vehicle.length_m / 2
+                if front_y < frame.road_length_m:  # SUMO holds it only while it is on the road
+                    seen[role] = bridge.read(role)
+                    err = math.hypot(seen[role].x_m - cv.state[0], seen[role].y_m - cv.state[1])
+                    max_sumo_error = max(max_sumo_error, err)
+            sumo_collisions += len(bridge.sumo_collisions())
+            length, width = params["merge"].vehicle.length_m, params["merge"].vehicle.width_m
+            collision = vehicles_collide(pair.merging.state, pair.through.state, length, width)
+            done = collision or max(cv.state[1] for cv in pair.vehicles) >= frame.road_length_m
+            if not done and k < n_steps:
+                pair.decide()
+            else:
+                for cv in pair.vehicles:
+                    cv.inputs = np.zeros(3)
+            for role, cv in zip(ROLES, pair.vehicles):
+                rows.append(_trace_row(t, role, cv, seen.get(role), params[role]))
+            if done:
+                end_reason = "collision" if collision else "end_of_road"
+                break
+            pair.advance()
+            for role, cv in zip(ROLES, pair.vehicles):
+                if cv.state[1] + cv.vehicle.length_m / 2 >= frame.road_length_m and role in bridge.controlled:
+                    bridge.remove(role)  # past the end of the network: the model goes on alone
+            bridge.step()
+    trace = pd.DataFrame(rows)
+    summary = {
+        "version": __version__,
+        "config": _config_dict(config, frame),
+        "end_reason": end_reason,
+        "collision": bool(collision),
+        "sumo_collisions": int(sumo_collisions),
+        "duration_s": float(trace["t"].max()),
+        "steps": int(trace["t"].nunique()),
+        "max_sumo_position_error_m": float(max_sumo_error),
+        "wall_time_s": time.perf_counter() - wall0,
+    }
+    summary.update(outcome(trace, params["merge"].track, params["merge"].vehicle))
+    for role, driver in drivers.items():
+        stats = getattr(driver, "summary", None)
+        if stats is not None:
+            summary.update({f"{role}_{k}": v for k, v in stats().items()})
+    return RunResult(trace=trace, summary=summary)
+
+
+def _config_dict(config: RunConfig, frame: MergeFrame) -> dict:
+    d = asdict(config)
+    d["network"] = str(frame.net_file)
+    d["merge_params"] = dict(config.merge_params)
+    d["through_params"] = dict(config.through_params)
+    return d
+
+
+def describe(summary: dict) -> str:
+    """One readable line of a run's outcome."""
+    c = summary["config"]
+    head = f"gap {c['gap_m']:g} m, dv {c['dv_kmh']:g} km/h, seed {c['seed']}: "
+    if summary["collision"]:
+        what = f"COLLISION at t = {summary['duration_s']:.2f} s"
+    elif summary.get("merged"):
+        side = "ahead of" if summary["merged_first"] else "behind"
+        what = (f"merged {side} the through vehicle at y = {summary['y_at_crossing_m']:.1f} m, "
+                f"headway {summary['headway_at_crossing_m']:+.1f} m")
+    else:
+        what = "no merge"
+    return (f"{head}{what}; {summary['duration_s']:.2f} s simulated in {summary['wall_time_s']:.2f} s wall "
+            f"(end: {summary['end_reason']}, max SUMO/model position difference "
+            f"{summary['max_sumo_position_error_m'] * 100:.2f} cm)")

@@ -1,0 +1,320 @@
+"""The one place that talks to SUMO: start/stop, add and take over vehicles, move them.
+
+The backend is a module object chosen once, ``libsumo`` (default, in-process, fastest) or
+``traci`` (a socket; needed for ``sumo-gui``); everything else calls through
+``self.api`` (the sumo-rl pattern). All poses crossing this boundary are converted between
+SUMO's network frame (front-bumper centre, angle in degrees clockwise from north) and the
+merge frame of SPEC section 1 (vehicle centre, heading in rad counter-clockwise from ``+x``).
+
+Side effects on a vehicle that is taken over (see :meth:`SumoBridge.take_over`), in the
+manner of SUMO's ``simpla``: lane-change mode 0 and speed mode 0 for as long as it is
+controlled, and every step ``setSpeed`` + ``moveToXY(..., keepRoute=3)``; a vehicle that is
+not placed in a step falls back to SUMO's own models. :meth:`release` restores the modes.
+Moved vehicles are not removed by SUMO at the end of their route: :meth:`close` (and
+:meth:`remove`) do it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..params import STEP_S, VehicleParams
+from .network import MergeFrame
+
+DEFAULT_LANE_CHANGE_MODE = 0b011001010101  # SUMO's default (1621)
+DEFAULT_SPEED_MODE = 31
+_labels = itertools.count()
+
+
+def sumo_binary(gui: bool = False) -> str:
+    """Path of ``sumo`` / ``sumo-gui``: from the eclipse-sumo wheel, else ``$SUMO_HOME``/PATH."""
+    name = "sumo-gui" if gui else "sumo"
+    try:
+        import sumo  # the eclipse-sumo wheel
+
+        candidate = os.path.join(sumo.SUMO_HOME, "bin", name)
+        if os.path.exists(candidate):
+            return candidate
+    except ImportError:
+        pass
+    import sumolib
+
+    return sumolib.checkBinary(name)
+
+
+def sumo_angle_deg(theta_net_rad):
+    """SUMO angle (degrees clockwise from north) of a network-frame heading (rad CCW from +x)."""
+    return np.mod(90.0 - np.degrees(theta_net_rad), 360.0)
+
+
+def net_heading_rad(angle_sumo_deg):
+    """Network-frame heading (rad CCW from +x) of a SUMO angle (degrees clockwise from north)."""
+    return np.radians(90.0 - np.asarray(angle_sumo_deg, dtype=float))
+
+
+def front_from_centre(centre_xy, theta_net_rad, length_m):
+    """Front-bumper centre (SUMO's position) from the vehicle centre, network frame."""
+    c = np.asarray(centre_xy, dtype=float)
+    return c + 0.5 * length_m * np.stack([np.cos(theta_net_rad), np.sin(theta_net_rad)], axis=-1)
+
+
+def centre_from_front(front_xy, theta_net_rad, length_m):
+    """Vehicle centre from SUMO's front-bumper position, network frame."""
+    f = np.asarray(front_xy, dtype=float)
+    return f - 0.5 * length_m * np.stack([np.cos(theta_net_rad), np.sin(theta_net_rad)], axis=-1)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """A vehicle's state in the merge frame: centre ``(x, y)`` m, heading rad, speed m/s."""
+
+    vehicle_id: str
+    x_m: float
+    y_m: float
+    heading_rad: float
+    speed_mps: float
+    accel_mps2: float
+    lane_index: int
+    length_m: float
+    width_m: float
+
+    def as_array(self) -> np.ndarray:
+        """``(x, y, heading, speed)`` as used by the vehicle model."""
+        return np.array([self.x_m, self.y_m, self.heading_rad, self.speed_mps])
+
+
+class SumoBridge:
+    """A SUMO simulation of a merge network, seen in the merge frame.
+
+    ``backend`` is ``"libsumo"`` (default) or ``"traci"``; ``gui=True`` implies ``traci``
+    and starts ``sumo-gui``. SUMO runs with the given step length (50 Hz by default) and
+    ``--collision.action warn`` (the default ``teleport`` silently ignores collisions of
+    moved vehicles, SPEC section 9).
+    """
+
+    def __init__(
+        self,
+        frame: MergeFrame,
+        *,
+        backend: str = "libsumo",
+        gui: bool = False,
+        step_s: float = STEP_S,
+        seed: int = 0,
+        extra_args: Sequence[str] = (),
+        route_files: Sequence[str] = (),
+    ):
+        if gui:
+            backend = "traci"
+        if backend not in ("libsumo", "traci"):
+            raise ValueError(f"backend: expected 'libsumo' or 'traci', got {backend!r}")
+        self.frame = frame
+        self.backend = backend
+        self.gui = gui
+        self.step_s = step_s
+        self.seed = seed
+        self.extra_args = tuple(extra_args)
+        self.route_files = tuple(route_files)
+        self.api = None
+        self._label: str | None = None
+        self.controlled: dict[str, VehicleParams] = {}
+        self._route_id: str | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def command(self) -> list[str]:
+        """The SUMO command line this bridge starts."""
+        cmd = [
+            sumo_binary(self.gui),
+            "--net-file", str(self.frame.net_file),
+            "--step-length", repr(self.step_s),
+            "--collision.action", "warn",
+            "--collision.check-junctions", "true",
+            "--seed", str(self.seed),
+            "--no-step-log", "true",
+            "--duration-log.disable", "true",
+            "--no-warnings", "true",
+            "--begin", "0",
+        ]
+        if self.route_files:
+            cmd += ["--route-files", ",".join(map(str, self.route_files))]
+        if self.gui:
+            cmd += ["--start", "--quit-on-end", "--delay", "20"]
+        return cmd + list(self.extra_args)
+
+    def start(self) -> "SumoBridge":
+        """Start SUMO. libsumo holds one simulation per process: a second start replaces it."""
+        if self.backend == "libsumo":
+            import libsumo as api
+
+            api.start(self.command())
+        else:
+            import traci as api
+
+            self._label = f"cei-sumo-{os.getpid()}-{next(_labels)}"
+            api.start(self.command(), label=self._label)
+            api = api.getConnection(self._label)
+        self.api = api
+        return self
+
+    @classmethod
+    def attach(cls, api, frame: MergeFrame, step_s: float | None = None) -> "SumoBridge":
+        """Wrap a simulation the user already started (their own TraCI/libsumo script)."""
+        bridge = cls(frame, step_s=step_s or api.simulation.getDeltaT())
+        bridge.api = api
+        bridge.backend = "attached"
+        return bridge
+
+    def close(self) -> None:
+        """Remove our vehicles and, unless attached to a user's simulation, stop SUMO."""
+        if self.api is None:
+            return
+        try:
+            for vid in list(self.controlled):
+                self.remove(vid)
+        finally:
+            if self.backend != "attached":
+                self.api.close()
+            self.api = None
+
+    def __enter__(self) -> "SumoBridge":
+        return self if self.api is not None else self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- time ----------------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """Advance SUMO by one step; poses placed before it take effect in it."""
+        self.api.simulationStep()
+
+    @property
+    def time_s(self) -> float:
+        return float(self.api.simulation.getTime())
+
+    # -- vehicles ------------------------------------------------------------------------------
+
+    def _route(self) -> str:
+        if self._route_id is None:
+            self._route_id = "cei_merge_route"
+            if self._route_id not in self.api.route.getIDList():
+                self.api.route.add(self._route_id, list(self.frame.route_edges))
+        return self._route_id
+
+    def ensure_vtype(self, type_id: str, vehicle: VehicleParams, color=(255, 160, 0, 255)) -> str:
+        """A vType with the model's geometry and limits (created once)."""
+        if type_id not in self.api.vehicletype.getIDList():
+            vt = self.api.vehicletype
+            vt.copy("DEFAULT_VEHTYPE", type_id)
+            vt.setLength(type_id, vehicle.length_m)
+            vt.setWidth(type_id, vehicle.width_m)
+            vt.setMinGap(type_id, 0.0)
+            vt.setAccel(type_id, vehicle.max_accel_mps2)
+            vt.setDecel(type_id, vehicle.max_decel_mps2)
+            vt.setEmergencyDecel(type_id, vehicle.max_decel_mps2)
+            vt.setMaxSpeed(type_id, 70.0)
+            vt.setImperfection(type_id, 0.0)
+            vt.setColor(type_id, color)
+        return type_id
+
+    def add_controlled(
+        self,
+        vehicle_id: str,
+        state: np.ndarray,
+        vehicle: VehicleParams,
+        type_id: str = "cei",
+        color=(255, 160, 0, 255),
+    ) -> None:
+        """Insert a vehicle at merge-frame ``state = (x, y, heading, speed)`` and take it over.
+
+        It is placed exactly by ``moveToXY`` and appears in the next :meth:`step`.
+        """
+        self.ensure_vtype(type_id, vehicle, color)
+        x, y, _, v = state
+        lane = self.frame.lane_index_at(x)
+        front_y = y + vehicle.length_m / 2
+        self.api.vehicle.add(
+            vehicle_id,
+            self._route(),
+            typeID=type_id,
+            depart="now",
+            departLane=str(lane),
+            departPos=repr(max(front_y, vehicle.length_m)),
+            departSpeed=repr(max(v, 0.0)),
+        )
+        self.take_over(vehicle_id, vehicle)
+        self.place(vehicle_id, state)
+
+    def take_over(self, vehicle_id: str, vehicle: VehicleParams) -> None:
+        """Take a vehicle away from SUMO's models: lane-change mode 0, speed mode 0."""
+        self.api.vehicle.setLaneChangeMode(vehicle_id, 0)
+        self.api.vehicle.setSpeedMode(vehicle_id, 0)
+        self.controlled[vehicle_id] = vehicle
+
+    def release(self, vehicle_id: str) -> None:
+        """Hand a controlled vehicle back to SUMO's own models (default modes)."""
+        self.controlled.pop(vehicle_id, None)
+        if vehicle_id in self.api.vehicle.getIDList():
+            self.api.vehicle.setLaneChangeMode(vehicle_id, DEFAULT_LANE_CHANGE_MODE)
+            self.api.vehicle.setSpeedMode(vehicle_id, DEFAULT_SPEED_MODE)
+            self.api.vehicle.setSpeed(vehicle_id, -1)
+
+    def remove(self, vehicle_id: str) -> None:
+        """Remove a vehicle (moved vehicles are not removed at the end of their route)."""
+        self.controlled.pop(vehicle_id, None)
+        ids = set(self.api.vehicle.getIDList()) | set(self.api.simulation.getPendingVehicles())
+        if vehicle_id in ids:
+            self.api.vehicle.remove(vehicle_id)
+
+    def place(self, vehicle_id: str, state: np.ndarray) -> None:
+        """Command a controlled vehicle to merge-frame ``state`` for the next step.
+
+        Converts the centre to SUMO's front bumper and the heading to SUMO's angle, then
+        ``setSpeed`` + ``moveToXY(keepRoute=3)``. Must be called every step (SPEC section 9).
+        """
+        length = self.controlled[vehicle_id].length_m
+        x, y, theta, v = (float(s) for s in state)
+        centre = self.frame.to_net(np.array([x, y]))
+        theta_net = float(self.frame.heading_to_net(theta))
+        fx, fy = front_from_centre(centre, theta_net, length)
+        self.api.vehicle.setSpeed(vehicle_id, max(v, 0.0))
+        self.api.vehicle.moveToXY(
+            vehicle_id, "", -1, float(fx), float(fy), float(sumo_angle_deg(theta_net)), keepRoute=3
+        )
+
+    def vehicle_ids(self) -> list[str]:
+        return list(self.api.vehicle.getIDList())
+
+    def read(self, vehicle_id: str) -> VehicleState:
+        """The state of any vehicle in the merge frame (centre, heading, speed)."""
+        veh = self.api.vehicle
+        length = veh.getLength(vehicle_id)
+        theta_net = float(net_heading_rad(veh.getAngle(vehicle_id)))
+        centre_net = centre_from_front(np.array(veh.getPosition(vehicle_id)), theta_net, length)
+        x, y = self.frame.to_merge(centre_net)
+        return VehicleState(
+            vehicle_id=vehicle_id,
+            x_m=float(x),
+            y_m=float(y),
+            heading_rad=float(self.frame.heading_to_merge(theta_net)),
+            speed_mps=float(veh.getSpeed(vehicle_id)),
+            accel_mps2=float(veh.getAcceleration(vehicle_id)),
+            lane_index=int(veh.getLaneIndex(vehicle_id)),
+            length_m=float(length),
+            width_m=float(veh.getWidth(vehicle_id)),
+        )
+
+    def sumo_collisions(self) -> list[tuple[str, str]]:
+        """Collisions SUMO itself reported in the last step (a cross-check only)."""
+        return [(c.collider, c.victim) for c in self.api.simulation.getCollisions()]
+
+
+def heading_error_rad(a: float, b: float) -> float:
+    """Smallest signed difference of two angles, rad."""
+    return (a - b + math.pi) % (2 * math.pi) - math.pi
