@@ -69,12 +69,25 @@ class PairController:
         m.inputs, t.inputs = m_inputs, t_inputs
 
     def advance(self) -> None:
-        """Integrate both vehicles over one step with our model and place them in SUMO."""
+        """Integrate both vehicles over one step with our model and place them in SUMO.
+
+        A vehicle whose front passes the end of the through road leaves SUMO (it is
+        removed; ``moveToXY`` cannot place it off the network); its model state goes on.
+        """
         for cv in self.vehicles:
             new = vehicle_step(cv.state, cv.inputs, cv.vehicle, self.step_s)
             cv.accel_mps2 = float((new[3] - cv.state[3]) / self.step_s)
             cv.state = new
-            self.bridge.place(cv.vehicle_id, new)
+            if cv.vehicle_id not in self.bridge.controlled:
+                continue
+            if new[1] + cv.vehicle.length_m / 2 >= self.bridge.frame.road_length_m:
+                self.bridge.remove(cv.vehicle_id)
+            else:
+                self.bridge.place(cv.vehicle_id, new)
+
+    def in_sumo(self, cv: ControlledVehicle) -> bool:
+        """Whether SUMO still holds this vehicle (it leaves at the end of the road)."""
+        return cv.vehicle_id in self.bridge.controlled
 
     def act(self) -> None:
         """:meth:`decide` then :meth:`advance`; call once before each ``simulationStep``."""

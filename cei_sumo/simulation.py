@@ -122,7 +122,8 @@ class RunResult:
         out.mkdir(parents=True, exist_ok=True)
         write_parquet_atomic(self.trace, out / "trace.parquet")
         tmp = out / f".summary.json.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(self.summary, indent=2, default=_json_default) + "\n")
+        tmp.write_text(json.dumps(_nan_to_none(self.summary), indent=2, default=_json_default,
+                                  allow_nan=False) + "\n")
         os.replace(tmp, out / "summary.json")
 
 
@@ -131,6 +132,15 @@ def write_parquet_atomic(df: pd.DataFrame, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     df.to_parquet(tmp, index=False)
     os.replace(tmp, path)
+
+
+def _nan_to_none(value):
+    """JSON has no NaN: missing outcomes (e.g. no crossing) are written as null."""
+    if isinstance(value, dict):
+        return {k: _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _json_default(value):
@@ -229,8 +239,7 @@ def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
             t = k * config.step_s
             seen = {}
             for role, cv in zip(ROLES, pair.vehicles):
-                front_y = cv.state[1] + cv.vehicle.length_m / 2
-                if front_y < frame.road_length_m:  # SUMO holds it only while it is on the road
+                if pair.in_sumo(cv):
                     seen[role] = bridge.read(role)
                     err = math.hypot(seen[role].x_m - cv.state[0], seen[role].y_m - cv.state[1])
                     max_sumo_error = max(max_sumo_error, err)
@@ -249,9 +258,6 @@ def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
                 end_reason = "collision" if collision else "end_of_road"
                 break
             pair.advance()
-            for role, cv in zip(ROLES, pair.vehicles):
-                if cv.state[1] + cv.vehicle.length_m / 2 >= frame.road_length_m and role in bridge.controlled:
-                    bridge.remove(role)  # past the end of the network: the model goes on alone
             bridge.step()
     trace = pd.DataFrame(rows)
     summary = {

@@ -245,8 +245,8 @@ class SumoBridge:
             typeID=type_id,
             depart="now",
             departLane=str(lane),
-            departPos=repr(max(front_y, vehicle.length_m)),
-            departSpeed=repr(max(v, 0.0)),
+            departPos=str(float(max(front_y, vehicle.length_m))),
+            departSpeed=str(float(max(v, 0.0))),
         )
         self.take_over(vehicle_id, vehicle)
         self.place(vehicle_id, state)
