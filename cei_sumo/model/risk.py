@@ -71,22 +71,20 @@ def smooth_abs(d, xp=NUMPY):
     return xp.sqrt(d * d + SMOOTH_ABS_EPS)
 
 
-def interval_probability(y_p, mu, sigma, half_width_m, xp=NUMPY):
-    """Probability that ``N(mu, sigma^2)`` lies in ``[y_p - half_width, y_p + half_width]``."""
-    scale = 1.0 / (_SQRT2 * xp.fmax(sigma, MIN_SIGMA_M))
-    d = y_p - mu
-    return 0.5 * (xp.erf((d + half_width_m) * scale) - xp.erf((d - half_width_m) * scale))
-
-
 def longitudinal_probability(y_p, mu, sigma, vehicle: VehicleParams, xp=NUMPY):
     """``1/2 [P_sigma + P_3sigma]`` of eq. (8): the equal-weight ``sigma``/``3 sigma`` mixture.
 
-    Independent of the lane (both lanes share ``mu`` and ``sigma``).
+    ``P_s = 1/2 [erf((y_p - mu + L) / (s sqrt 2)) - erf((y_p - mu - L) / (s sqrt 2))]`` is the
+    probability that ``N(mu, s^2)`` lies in ``[y_p - L, y_p + L]``, ``L`` the vehicle length;
+    the ``3 sigma`` arguments are the ``sigma`` ones divided by 3. Independent of the lane
+    (both lanes share ``mu`` and ``sigma``). ``sigma`` is floored at :data:`MIN_SIGMA_M`.
     """
     half = vehicle.length_m
-    return 0.5 * (
-        interval_probability(y_p, mu, sigma, half, xp) + interval_probability(y_p, mu, 3.0 * sigma, half, xp)
-    )
+    scale = 1.0 / (_SQRT2 * xp.fmax(sigma, MIN_SIGMA_M))
+    d = y_p - mu
+    hi = (d + half) * scale
+    lo = (d - half) * scale
+    return 0.25 * ((xp.erf(hi) - xp.erf(lo)) + (xp.erf(hi / 3.0) - xp.erf(lo / 3.0)))
 
 
 def lateral_factor(x_p, x_lane, vehicle: VehicleParams, track: TrackParams, xp=NUMPY):
