@@ -61,12 +61,19 @@ def rk4(state, inputs, vehicle: VehicleParams, dt_s: float = STEP_S, xp=NUMPY):
 def clipped_step(state, inputs, vehicle: VehicleParams, dt_s: float = STEP_S, xp=NUMPY):
     """What the simulator does in one step, on tuples (numpy arrays or CasADi symbols).
 
-    Inputs are clipped to their ranges, the state is advanced by :func:`rk4` and the speed
+    Inputs are clipped to their ranges, braking is limited to the deceleration that stops
+    the vehicle at the end of the step, the state is advanced by :func:`rk4` and the speed
     is clamped at 0 after the step (a vehicle braking to a stop stays stopped; it never
     reverses).
     """
     u_a, u_d, u_s = inputs
-    u = (xp.fmin(xp.fmax(u_a, 0.0), 1.0), xp.fmin(xp.fmax(u_d, 0.0), 1.0), xp.fmin(xp.fmax(u_s, -1.0), 1.0))
+    u_a = xp.fmin(xp.fmax(u_a, 0.0), 1.0)
+    u_d = xp.fmin(xp.fmax(u_d, 0.0), 1.0)
+    # Never reverse, not even inside the step: braking is limited to what stops the vehicle
+    # exactly at the end of the step (clamping v afterwards alone lets RK4 integrate a
+    # negative speed into the position: a stopped vehicle kept braking crept backwards).
+    u_d = xp.fmin(u_d, xp.fmax(vehicle.max_accel_mps2 * u_a + state[3] / dt_s, 0.0) / vehicle.max_decel_mps2)
+    u = (u_a, u_d, xp.fmin(xp.fmax(u_s, -1.0), 1.0))
     x, y, th, v = rk4(state, u, vehicle, dt_s, xp)
     return (x, y, th, xp.fmax(v, 0.0))
 
