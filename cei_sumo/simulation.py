@@ -9,7 +9,14 @@ the first vehicle's centre reaches the end of the through road, on a collision (
 oriented-rectangle check), or after ``max_time_s``.
 
 Randomness: one ``numpy.random.SeedSequence(seed)`` is spawned into independent streams
-(lateral jitter, and one per driver), so a run is reproducible from its seed alone.
+(lateral jitter, and one per driver), so a run is reproducible from its seed alone. SUMO
+itself gets ``seed mod 2**31`` (its ``--seed`` is a 32-bit integer).
+
+Controllers per role: ``cei`` (the CEI driver), ``keep-lane`` (hold speed and lane, optionally a
+scripted lane change), or a SUMO baseline ``sumo:LC2013`` / ``sumo:SL2015``: that vehicle is an
+ordinary SUMO vehicle, driven by SUMO and read back each step (:mod:`cei_sumo.sumo.baseline`).
+A SUMO vehicle leaves the network when its front reaches the end of the road; the run then ends
+(``end_reason = "end_of_road"``).
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,10 +38,11 @@ from .metrics import outcome
 from .model.geometry import vehicles_collide
 from .model.keep_lane import KeepLaneDriver
 from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, override
+from .sumo import baseline
 from .sumo.bridge import SumoBridge
 from .sumo.network import MergeFrame, default_network, read_merge_network
 
-CONTROLLERS = ("cei", "keep-lane")
+CONTROLLERS = ("cei", "keep-lane", *baseline.LANE_CHANGE_MODELS)
 ROLES = ("merge", "through")
 SUMO_POSITION_TOLERANCE_M = 0.01
 
@@ -70,10 +79,34 @@ class RunConfig:
     max_time_s: float = 60.0
     gui: bool = False
     backend: str = "libsumo"
+    merge_lateral_jitter_m: float | None = None
+    """Lateral jitter of the merging vehicle only; ``None`` = ``lateral_jitter_m``."""
+    through_lateral_jitter_m: float | None = None
+    """Lateral jitter of the through vehicle only; ``None`` = ``lateral_jitter_m``."""
+    merge_vtype: tuple = ()
+    """SUMO vType attribute overrides of a ``sumo:*`` merging vehicle, ``((name, value), …)``."""
+    through_vtype: tuple = ()
+    sumo_lanechange_duration_s: float = baseline.LANECHANGE_DURATION_S
+    """``--lanechange.duration`` of runs with a ``sumo:LC2013`` vehicle (0 = SUMO's instant change), s."""
+    sumo_lateral_resolution_m: float = baseline.LATERAL_RESOLUTION_M
+    """``--lateral-resolution`` of runs with a ``sumo:SL2015`` vehicle, m."""
+
+    def controller(self, role: str) -> str:
+        return self.merge_controller if role == "merge" else self.through_controller
+
+    def jitter_m(self, role: str) -> float:
+        """Half-width of the lateral start offset of one role, m."""
+        own = self.merge_lateral_jitter_m if role == "merge" else self.through_lateral_jitter_m
+        return self.lateral_jitter_m if own is None else own
+
+    def lane_change_models(self) -> set[str]:
+        """SUMO lane-change models of the baseline vehicles of this run."""
+        return {m for m in (baseline.lane_change_model(self.controller(r)) for r in ROLES) if m}
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the field and the bad value."""
         checks = [
+            ("seed", isinstance(self.seed, int) and self.seed >= 0, "an integer >= 0"),
             ("gap_m", self.gap_m >= 0 and math.isfinite(self.gap_m), "a gap >= 0 m"),
             ("dv_kmh", math.isfinite(self.dv_kmh) and self.dv_kmh < self.through_speed_mps * 3.6,
              "a speed difference below the through vehicle's speed"),
@@ -86,12 +119,21 @@ class RunConfig:
             ("max_time_s", self.max_time_s > 0, "a duration > 0 s"),
             ("merge_controller", self.merge_controller in CONTROLLERS, f"one of {CONTROLLERS}"),
             ("through_controller", self.through_controller in CONTROLLERS, f"one of {CONTROLLERS}"),
+            ("merge_lateral_jitter_m", 0 <= self.jitter_m("merge") < 1.0, "a jitter in [0, 1) m"),
+            ("through_lateral_jitter_m", 0 <= self.jitter_m("through") < 1.0, "a jitter in [0, 1) m"),
+            ("sumo_lanechange_duration_s", self.sumo_lanechange_duration_s >= 0, "a duration >= 0 s"),
+            ("sumo_lateral_resolution_m", self.sumo_lateral_resolution_m > 0, "a resolution > 0 m"),
         ]
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
         for role in ROLES:
             self.driver_params(role)  # unknown/ill-typed overrides raise here
+            baseline.validate_vtype(dict(getattr(self, f"{role}_vtype")), where=f"{role}_vtype")
+        try:
+            baseline.sumo_options(self.lane_change_models())
+        except ValueError as exc:
+            raise ValueError(f"through_controller: {str(exc).partition(': ')[2]}") from None
 
     def driver_params(self, role: str) -> DriverParams:
         """The :class:`DriverParams` of one role, overrides applied."""
@@ -158,7 +200,8 @@ def initial_states(config: RunConfig, frame: MergeFrame, rng: np.random.Generato
     y_through = y_merge - config.gap_m - length
     v_through = config.through_speed_mps
     v_merge = v_through - config.dv_kmh / 3.6
-    jitter = rng.uniform(-config.lateral_jitter_m, config.lateral_jitter_m, size=2)
+    half = np.array([config.jitter_m("merge"), config.jitter_m("through")])
+    jitter = rng.uniform(-half, half, size=2)
     heading = math.pi / 2
     return {
         "merge": np.array([frame.lane_width_m + jitter[0], y_merge, heading, v_merge]),
@@ -169,7 +212,9 @@ def initial_states(config: RunConfig, frame: MergeFrame, rng: np.random.Generato
 def make_driver(role: str, config: RunConfig, params: DriverParams, rng: np.random.Generator,
                 other_initial_speed_mps: float):
     """The driver of one role, by the configured controller name."""
-    controller = config.merge_controller if role == "merge" else config.through_controller
+    controller = config.controller(role)
+    if baseline.lane_change_model(controller):
+        return baseline.SumoDriven(baseline.lane_change_model(controller))
     lane_x = params.track.lane_width_m if role == "merge" else 0.0
     if controller == "keep-lane":
         change_at = config.scripted_lane_change_y_m if role == "merge" else None
@@ -181,6 +226,12 @@ def make_driver(role: str, config: RunConfig, params: DriverParams, rng: np.rand
 
 def _trace_row(t: float, role: str, cv: ControlledVehicle, sumo_state, params: DriverParams) -> dict:
     x, y, heading, speed = cv.state
+    inputs = cv.inputs
+    if getattr(cv.driver, "sumo_driven", False):
+        inputs = np.full(3, np.nan)  # SUMO drives it: no inputs of ours
+        accel = cv.accel_mps2  # SUMO's acceleration
+    else:
+        accel = params.vehicle.max_accel_mps2 * inputs[0] - params.vehicle.max_decel_mps2 * inputs[1]
     row = {
         "t": t,
         "vehicle": role,
@@ -188,12 +239,12 @@ def _trace_row(t: float, role: str, cv: ControlledVehicle, sumo_state, params: D
         "y": y,
         "heading": heading,
         "speed": speed,
-        "accel": params.vehicle.max_accel_mps2 * cv.inputs[0] - params.vehicle.max_decel_mps2 * cv.inputs[1],
-        "steer": cv.inputs[2] * params.vehicle.max_steer_rad,
+        "accel": accel,
+        "steer": inputs[2] * params.vehicle.max_steer_rad,
         "lane": "merge" if x >= params.track.lane_width_m / 2 else "through",
-        "u_accel": cv.inputs[0],
-        "u_brake": cv.inputs[1],
-        "u_steer": cv.inputs[2],
+        "u_accel": inputs[0],
+        "u_brake": inputs[1],
+        "u_steer": inputs[2],
         "sumo_x": sumo_state.x_m if sumo_state else math.nan,
         "sumo_y": sumo_state.y_m if sumo_state else math.nan,
         "sumo_heading": sumo_state.heading_rad if sumo_state else math.nan,
@@ -224,7 +275,36 @@ def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
         "through": make_driver("through", config, params["through"], rng_through, states["merge"][3]),
     }
     vehicles = {role: ControlledVehicle(role, drivers[role], states[role], params[role].vehicle) for role in ROLES}
-    bridge = SumoBridge(frame, backend=config.backend, gui=config.gui, step_s=config.step_s, seed=config.seed)
+    with tempfile.TemporaryDirectory(prefix="cei-sumo-run-") as tmp:
+        return _simulate(config, frame, params, drivers, vehicles, Path(tmp), wall0)
+
+
+def _baseline_setup(config: RunConfig, frame: MergeFrame, params: dict, vehicles: dict,
+                    tmp: Path) -> tuple[list[str], list[str], list[str]]:
+    """The SUMO-driven roles, and the SUMO options and route file they need."""
+    roles, types, departures = [], [], []
+    for role in ROLES:
+        model = baseline.lane_change_model(config.controller(role))
+        if model:
+            roles.append(role)
+            type_id = f"baseline_{role}"
+            types.append(baseline.vtype_xml(type_id, model, params[role].vehicle, params[role].desired_speed_mps,
+                                            dict(getattr(config, f"{role}_vtype"))))
+            departures.append(baseline.vehicle_xml(role, type_id, "baseline_route", vehicles[role].state, frame,
+                                                   model, params[role].vehicle.length_m))
+    if not roles:
+        return roles, [], []
+    options = baseline.sumo_options(config.lane_change_models(), config.sumo_lanechange_duration_s,
+                                    config.sumo_lateral_resolution_m)
+    routes = baseline.write_routes(tmp / "baseline.rou.xml", "baseline_route", frame.route_edges, types + departures)
+    return roles, options, [str(routes)]
+
+
+def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict, vehicles: dict,
+              tmp: Path, wall0: float) -> RunResult:
+    sumo_types, extra_args, route_files = _baseline_setup(config, frame, params, vehicles, tmp)
+    bridge = SumoBridge(frame, backend=config.backend, gui=config.gui, step_s=config.step_s,
+                        seed=config.seed % 2**31, extra_args=extra_args, route_files=route_files)
     rows: list[dict] = []
     end_reason = "max_time"
     collision = False
@@ -232,7 +312,10 @@ def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
     max_sumo_error = 0.0
     n_steps = int(round(config.max_time_s / config.step_s))
     with bridge:
-        pair = PairController(bridge, vehicles["merge"], vehicles["through"])
+        if sumo_types:
+            pair = baseline.BaselinePair(bridge, vehicles["merge"], vehicles["through"], sumo_types)
+        else:
+            pair = PairController(bridge, vehicles["merge"], vehicles["through"])
         pair.insert()
         bridge.step()
         for k in range(n_steps + 1):
@@ -241,12 +324,17 @@ def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
             for role, cv in zip(ROLES, pair.vehicles):
                 if pair.in_sumo(cv):
                     seen[role] = bridge.read(role)
+            if sumo_types:
+                pair.sync(seen)  # SUMO-driven vehicles: their state is what SUMO reports
+            for role, cv in zip(ROLES, pair.vehicles):
+                if role in seen:
                     err = math.hypot(seen[role].x_m - cv.state[0], seen[role].y_m - cv.state[1])
                     max_sumo_error = max(max_sumo_error, err)
             sumo_collisions += len(bridge.sumo_collisions())
             length, width = params["merge"].vehicle.length_m, params["merge"].vehicle.width_m
             collision = vehicles_collide(pair.merging.state, pair.through.state, length, width)
             done = collision or max(cv.state[1] for cv in pair.vehicles) >= frame.road_length_m
+            done = done or bool(sumo_types and pair.arrived())
             if not done and k < n_steps:
                 pair.decide()
             else:
@@ -284,6 +372,8 @@ def _config_dict(config: RunConfig, frame: MergeFrame) -> dict:
     d["network"] = str(frame.net_file)
     d["merge_params"] = dict(config.merge_params)
     d["through_params"] = dict(config.through_params)
+    d["merge_vtype"] = dict(config.merge_vtype)
+    d["through_vtype"] = dict(config.through_vtype)
     return d
 
 
