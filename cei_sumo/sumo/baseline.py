@@ -31,6 +31,7 @@ the merge lane.
 
 from __future__ import annotations
 
+import difflib
 import functools
 import math
 import os
@@ -112,8 +113,8 @@ def validate_vtype(values: dict, where: str) -> dict:
         if name in RESERVED_VTYPE_ATTRIBUTES:
             raise ValueError(f"{path}: cannot be overridden ({RESERVED_VTYPE_ATTRIBUTES[name]})")
         if name not in known:
-            close = sorted(k for k in known if k.lower().startswith(name.lower()[:4]))[:6]
-            hint = f" (did you mean one of {', '.join(close)}?)" if close else ""
+            close = difflib.get_close_matches(name, list(known), n=3)
+            hint = f" (did you mean {' or '.join(close)}?)" if close else ""
             raise ValueError(f"{path}: unknown SUMO vType attribute{hint}")
         xsd_type = known[name]
         if isinstance(value, bool):

@@ -1,0 +1,513 @@
+"""Scenario files (TOML): parse, validate, expand into runs.
+
+A scenario file describes a whole experiment: the network, the two vehicle roles (``merge``,
+``through``) with their controllers and initial states, risk thresholds as values or
+distributions, parameter overrides, a grid over any parameter and a number of repetitions per
+grid cell, and one master seed. The README ("Batch runs and scenario files") has a complete,
+commented example; ``scenarios/paper.toml`` is the paper's 9 x 100 experiment.
+
+Expansion (one fixed order): grid cells in the order the grid keys are written, the first key
+varying slowest (nested loops); repetitions innermost. Run ``i`` of the expansion is cell
+``i // repetitions``, repetition ``i % repetitions``. Its ``run_id`` is
+``c<cell>_<label>_r<repetition>`` with zero-padded numbers (at least 2 and 3 digits), e.g.
+``c04_gap30_dv30_r007``; ``<label>`` names the cell's grid values (``gap30`` for
+``through.gap_m = 30``, ``rho0p6`` for ``0.6``, ``m`` for a minus sign), and is left out when
+there is no grid (``c00_r007``). Sorting run ids as strings gives the expansion order.
+
+Seeds: run (cell ``c``, repetition ``r``) gets
+``SeedSequence(master_seed, spawn_key=(c, r)).generate_state(1, uint64)[0] >> 1`` (63 bits),
+never anything that depends on the order in which workers pick runs. A risk threshold drawn
+from a distribution for role ``k`` (0 = merge, 1 = through) comes from
+``default_rng(SeedSequence(run_seed, spawn_key=(3, k)))`` (``simulation.run`` uses the spawned
+children ``(0,)``-``(2,)`` of the run seed for the lateral jitter and the drivers); draws outside
+``(0, 1]`` are redrawn, i.e. the distribution is truncated to ``(0, 1]``. So one run can be
+reproduced alone from its seed.
+
+Errors: every problem (a TOML syntax error, an unknown key, a wrong type, a value out of range,
+a missing network) raises :class:`ScenarioError` with one line
+``<file>: <key path>: <what was expected>, got <value>``.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, VehicleParams, override
+from .simulation import CONTROLLERS, ROLES, RunConfig
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+RHO_STREAM = 3
+"""First spawn-key entry of the risk-threshold draws (the run uses (0,)-(2,))."""
+CELL_WIDTH, REP_WIDTH = 2, 3
+"""Minimum zero-padded widths of the cell and repetition numbers in run ids."""
+TOP_KEYS = ("name", "description", "seed", "repetitions", "network", "step_s", "max_time_s",
+            "grid", "sumo", "merge", "through")
+ROLE_KEYS = {
+    "merge": ("controller", "distance_to_end_m", "dv_kmh", "speed_mps", "lateral_jitter_m", "rho",
+              "lane_change_at_y_m", "cei", "vtype"),
+    "through": ("controller", "gap_m", "distance_to_end_m", "speed_mps", "lateral_jitter_m", "rho",
+                "cei", "vtype"),
+}
+SUMO_KEYS = ("lanechange_duration_s", "lateral_resolution_m")
+RESERVED_CEI = {"rho": "set it with <role>.rho", "is_merging": "given by the role"}
+_UNIT_SUFFIX = re.compile(r"_(m|kmh|mps|mps2|s)$")
+
+
+class ScenarioError(ValueError):
+    """A bad scenario file; the message is one line naming the file, the key path and the value."""
+
+
+class _Bad(Exception):
+    def __init__(self, key: str, message: str):
+        super().__init__(f"{key}: {message}")
+        self.key, self.message = key, message
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a scenario's expansion."""
+
+    run_id: str
+    index: int
+    """Position in the expansion (0-based)."""
+    cell: int
+    repetition: int
+    cell_values: tuple
+    """``((grid key path, value), …)`` of this run's cell."""
+    config: RunConfig
+
+    def parameters(self) -> dict:
+        """The run's parameters as flat scalar columns (for the batch summary)."""
+        c = self.config
+        row = {"run_id": self.run_id, "index": self.index, "cell": self.cell, "repetition": self.repetition}
+        for f in fields(RunConfig):
+            value = getattr(c, f.name)
+            if f.name in ("gui", "backend", "network", "lateral_jitter_m"):
+                continue
+            if isinstance(value, tuple):
+                value = json.dumps(_thaw(value), sort_keys=True)
+            row[f.name] = value
+        row["merge_lateral_jitter_m"] = c.jitter_m("merge")
+        row["through_lateral_jitter_m"] = c.jitter_m("through")
+        for path, value in self.cell_values:
+            row[f"grid.{path}"] = value if not isinstance(value, dict) else json.dumps(value, sort_keys=True)
+        return row
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed, validated scenario file and its expansion into runs."""
+
+    path: Path
+    name: str
+    data: dict
+    """The parsed TOML content."""
+    sha256: str
+    """Hash of the parsed content (canonical JSON): same experiment <=> same hash."""
+    text: bytes
+    """The file as read (copied into a batch's results folder)."""
+    seed: int
+    repetitions: int
+    grid: tuple
+    """``((key path, (values…)), …)`` in the order written."""
+    runs: tuple
+
+    @property
+    def networks(self) -> tuple[str, ...]:
+        return tuple(sorted({r.config.network for r in self.runs}))
+
+
+def content_hash(data: dict) -> str:
+    """sha256 of the canonical JSON of parsed TOML content."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, validate and expand a scenario file. Raises :class:`ScenarioError`."""
+    shown = str(path)
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{shown}: no such file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{shown}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{shown}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{shown}: TOML syntax error: {exc}") from None
+    try:
+        return _build(path, data, text)
+    except _Bad as exc:
+        raise ScenarioError(f"{shown}: {exc.key}: {exc.message}") from None
+
+
+# -- checks of single values ------------------------------------------------------------------
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _number(key: str, v: Any, lo: float | None = None, hi: float | None = None, *,
+            lo_open: bool = False, hi_open: bool = False) -> float:
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
+    expected = "a number" + (" " + " and ".join(parts) if parts else "")
+    if lo is not None and hi is not None:
+        expected = f"a number in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+    if not _is_number(v):
+        raise _Bad(key, f"expected {expected}, got {v!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise _Bad(key, f"expected {expected}, got {v!r}")
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise _Bad(key, f"expected {expected}, got {v!r}")
+    return float(v)
+
+
+def _integer(key: str, v: Any, lo: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise _Bad(key, f"expected an integer >= {lo}, got {v!r}")
+    return v
+
+
+def _string(key: str, v: Any) -> str:
+    if not isinstance(v, str):
+        raise _Bad(key, f"expected a string, got {v!r}")
+    return v
+
+
+def _table(key: str, v: Any) -> dict:
+    if not isinstance(v, dict):
+        raise _Bad(key, f"expected a table, got {v!r}")
+    return v
+
+
+def _known(key: str, table: dict, allowed) -> None:
+    for k in table:
+        if k not in allowed:
+            where = f"{key}.{k}" if key else k
+            close = difflib.get_close_matches(k, allowed, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise _Bad(where, f"unknown key ({hint}expected one of {', '.join(allowed)})")
+
+
+def _rho(key: str, v: Any) -> dict:
+    """A risk threshold: a number in (0, 1] or a ``normal``/``uniform`` distribution table."""
+    if not isinstance(v, dict):
+        if not _is_number(v):
+            raise _Bad(key, f"expected a number in (0, 1] or a distribution table, got {v!r}")
+        return {"distribution": "constant", "value": _number(key, v, 0, 1, lo_open=True)}
+    dist = v.get("distribution")
+    if dist == "normal":
+        _known(key, v, ("distribution", "mean", "sd"))
+        for k in ("mean", "sd"):
+            if k not in v:
+                raise _Bad(f"{key}.{k}", "missing (a normal distribution needs mean and sd)")
+        return {"distribution": "normal", "mean": _number(f"{key}.mean", v["mean"], 0, 1, lo_open=True),
+                "sd": _number(f"{key}.sd", v["sd"], 0)}
+    if dist == "uniform":
+        _known(key, v, ("distribution", "low", "high"))
+        for k in ("low", "high"):
+            if k not in v:
+                raise _Bad(f"{key}.{k}", "missing (a uniform distribution needs low and high)")
+        low = _number(f"{key}.low", v["low"], 0, 1, lo_open=True)
+        high = _number(f"{key}.high", v["high"], low, 1)
+        return {"distribution": "uniform", "low": low, "high": high}
+    raise _Bad(f"{key}.distribution", f"expected 'normal' or 'uniform', got {dist!r}")
+
+
+def draw_rho(spec: dict, rng: np.random.Generator, key: str = "rho") -> float:
+    """One draw of a risk threshold, truncated to (0, 1] by redrawing."""
+    kind = spec["distribution"]
+    if kind == "constant":
+        return spec["value"]
+    for _ in range(10_000):
+        x = rng.normal(spec["mean"], spec["sd"]) if kind == "normal" else rng.uniform(spec["low"], spec["high"])
+        if 0.0 < x <= 1.0:
+            return float(x)
+    raise _Bad(key, "the distribution almost never gives a value in (0, 1]")
+
+
+# -- one grid cell: a full, flat table -> RunConfig --------------------------------------------
+
+@dataclass(frozen=True)
+class _Cell:
+    config: RunConfig
+    rho: dict  # role -> rho spec
+
+
+def _role(data: dict, role: str) -> dict:
+    table = _table(role, data.get(role, {}))
+    _known(role, table, ROLE_KEYS[role])
+    return table
+
+
+def _overrides_cei(role: str, table: Any) -> tuple:
+    key = f"{role}.cei"
+    table = _table(key, table)
+    for name, why in RESERVED_CEI.items():
+        if name in table:
+            raise _Bad(f"{key}.{name}", f"cannot be overridden here ({why.replace('<role>', role)})")
+    try:
+        override(DriverParams(), table, where=key)
+    except ValueError as exc:
+        k, _, msg = str(exc).partition(": ")
+        raise _Bad(k, msg) from None
+    return _freeze(table)
+
+
+def _overrides_vtype(role: str, table: Any) -> tuple:
+    from .sumo.baseline import validate_vtype
+
+    key = f"{role}.vtype"
+    table = _table(key, table)
+    try:
+        validate_vtype(table, key)
+    except ValueError as exc:
+        k, _, msg = str(exc).partition(": ")
+        raise _Bad(k, msg) from None
+    return _freeze(table)
+
+
+def _cell(data: dict, base_dir: Path, frames: dict) -> _Cell:
+    _known("", data, TOP_KEYS)
+    for k in ("name", "description"):
+        if k in data:
+            _string(k, data[k])
+    merge, through = _role(data, "merge"), _role(data, "through")
+    sumo = _table("sumo", data.get("sumo", {}))
+    _known("sumo", sumo, SUMO_KEYS)
+    controllers = {}
+    for role, table in (("merge", merge), ("through", through)):
+        c = _string(f"{role}.controller", table.get("controller", "cei"))
+        if c not in CONTROLLERS:
+            raise _Bad(f"{role}.controller", f"expected one of {', '.join(CONTROLLERS)}, got {c!r}")
+        controllers[role] = c
+    if {controllers["merge"], controllers["through"]} == {"sumo:LC2013", "sumo:SL2015"}:
+        raise _Bad("through.controller", "sumo:LC2013 and sumo:SL2015 cannot share one run "
+                                          "(SL2015 needs the sublane model, which refuses LC2013)")
+
+    network = _network(data.get("network", "default"), base_dir, frames)
+    frame = frames[network]
+    length = VehicleParams().length_m
+    v_through = _number("through.speed_mps", through.get("speed_mps", DESIRED_SPEED_MPS), 0, lo_open=True)
+    d_merge = _number("merge.distance_to_end_m", merge.get("distance_to_end_m", 130.0), 0,
+                      frame.merge_lane_length_m - length / 2, lo_open=True)
+    if "dv_kmh" in merge and "speed_mps" in merge:
+        raise _Bad("merge.speed_mps", "give either merge.dv_kmh or merge.speed_mps, not both")
+    if "speed_mps" in merge:
+        v_merge = _number("merge.speed_mps", merge["speed_mps"], 0)
+        dv_kmh = (v_through - v_merge) * 3.6
+    else:
+        dv_kmh = _number("merge.dv_kmh", merge.get("dv_kmh", 30.0), hi=v_through * 3.6, hi_open=True)
+    if "gap_m" in through and "distance_to_end_m" in through:
+        raise _Bad("through.distance_to_end_m", "give either through.gap_m or through.distance_to_end_m, not both")
+    if "distance_to_end_m" in through:
+        d_through = _number("through.distance_to_end_m", through["distance_to_end_m"], d_merge + length)
+        gap_key, gap_m = "through.distance_to_end_m", d_through - d_merge - length
+    else:
+        gap_key, gap_m = "through.gap_m", _number("through.gap_m", through.get("gap_m", 30.0), 0)
+    y_rear = frame.merge_lane_length_m - d_merge - gap_m - length - length / 2
+    if y_rear < 0:
+        raise _Bad(gap_key, f"the through vehicle would start with its rear at y = {y_rear:.1f} m, "
+                            "before the start of the road (y = 0); use a smaller gap or merge.distance_to_end_m")
+    lane_change_at = merge.get("lane_change_at_y_m")
+    if lane_change_at is not None:
+        lane_change_at = _number("merge.lane_change_at_y_m", lane_change_at)
+    config = RunConfig(
+        gap_m=gap_m,
+        dv_kmh=dv_kmh,
+        network=network,
+        step_s=_number("step_s", data.get("step_s", STEP_S), 0, 0.1, lo_open=True),
+        merge_distance_to_end_m=d_merge,
+        through_speed_mps=v_through,
+        merge_controller=controllers["merge"],
+        through_controller=controllers["through"],
+        scripted_lane_change_y_m=lane_change_at,
+        merge_params=_overrides_cei("merge", merge.get("cei", {})),
+        through_params=_overrides_cei("through", through.get("cei", {})),
+        max_time_s=_number("max_time_s", data.get("max_time_s", 60.0), 0, lo_open=True),
+        merge_lateral_jitter_m=_number("merge.lateral_jitter_m", merge.get("lateral_jitter_m", 0.1), 0, 1,
+                                       hi_open=True),
+        through_lateral_jitter_m=_number("through.lateral_jitter_m", through.get("lateral_jitter_m", 0.1), 0, 1,
+                                         hi_open=True),
+        merge_vtype=_overrides_vtype("merge", merge.get("vtype", {})),
+        through_vtype=_overrides_vtype("through", through.get("vtype", {})),
+        sumo_lanechange_duration_s=_number("sumo.lanechange_duration_s", sumo.get("lanechange_duration_s", 3.0), 0),
+        sumo_lateral_resolution_m=_number("sumo.lateral_resolution_m", sumo.get("lateral_resolution_m", 0.8), 0,
+                                          lo_open=True),
+    )
+    rho = {role: _rho(f"{role}.rho", table.get("rho", 0.625 if role == "merge" else 0.65))
+           for role, table in (("merge", merge), ("through", through))}
+    try:
+        config.validate()
+    except ValueError as exc:  # a check the parser above does not repeat
+        k, _, msg = str(exc).partition(": ")
+        raise _Bad(_CONFIG_KEY.get(k, k), msg) from None
+    return _Cell(config, rho)
+
+
+_CONFIG_KEY = {"gap_m": "through.gap_m", "dv_kmh": "merge.dv_kmh", "through_speed_mps": "through.speed_mps",
+               "merge_distance_to_end_m": "merge.distance_to_end_m", "merge_params": "merge.cei",
+               "through_params": "through.cei", "through_controller": "through.controller"}
+
+
+def _network(value: Any, base_dir: Path, frames: dict) -> str:
+    from .sumo.network import NetworkError, default_network, read_merge_network
+
+    name = _string("network", value)
+    path = default_network() if name == "default" else (base_dir / name).resolve()
+    if not path.is_file():
+        raise _Bad("network", f"no such file: {path}")
+    key = str(path)
+    if key not in frames:
+        try:
+            frames[key] = read_merge_network(path)
+        except NetworkError as exc:
+            raise _Bad("network", str(exc)) from None
+    return key
+
+
+# -- grid and expansion --------------------------------------------------------------------------
+
+def _flatten_grid(grid: dict, prefix: str = "") -> list[tuple[str, list]]:
+    out = []
+    for k, v in grid.items():
+        path = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            out += _flatten_grid(v, path)
+        elif isinstance(v, list):
+            if not v:
+                raise _Bad(f"grid.{path}", "expected a non-empty list of values, got []")
+            out.append((path, v))
+        else:
+            raise _Bad(f"grid.{path}", f"expected a list of values, got {v!r}")
+    return out
+
+
+def _set_path(data: dict, path: str, value: Any) -> None:
+    parts = path.split(".")
+    table = data
+    for i, part in enumerate(parts[:-1]):
+        nxt = table.setdefault(part, {})
+        if not isinstance(nxt, dict):
+            raise _Bad("grid." + ".".join(parts[: i + 1]), f"is not a table (it is {nxt!r})")
+        table = nxt
+    table[parts[-1]] = value
+
+
+GRID_FORBIDDEN = ("name", "description", "seed", "repetitions", "grid")
+
+
+def _build(path: Path, data: dict, text: bytes) -> Scenario:
+    _known("", data, TOP_KEYS)
+    seed = _integer("seed", data.get("seed", 0), 0)
+    reps = _integer("repetitions", data.get("repetitions", 1), 1)
+    grid = _flatten_grid(_table("grid", data.get("grid", {})))
+    for key, _ in grid:
+        if key.split(".")[0] in GRID_FORBIDDEN:
+            raise _Bad(f"grid.{key}", "cannot be varied in a grid")
+    base = {k: v for k, v in data.items() if k != "grid"}
+    frames: dict = {}
+    _cell(base, path.parent, frames)  # errors of the base scenario name its own keys
+    labels = _labellers([k for k, _ in grid])
+    n_cells = math.prod(len(v) for _, v in grid)
+    cw = max(CELL_WIDTH, len(str(n_cells - 1)))
+    rw = max(REP_WIDTH, len(str(reps - 1)))
+    runs = []
+    for cell_index, combo in enumerate(itertools.product(*(list(enumerate(v)) for _, v in grid))):
+        cell_data = copy.deepcopy(base)
+        for (key, _), (i, value) in zip(grid, combo):
+            _set_path(cell_data, key, value)
+        try:
+            cell = _cell(cell_data, path.parent, frames)
+        except _Bad as exc:
+            for (key, _), (i, value) in zip(grid, combo):
+                if exc.key == key or exc.key.startswith(key + "."):
+                    raise _Bad(f"grid.{key}[{i}]", exc.message) from None
+            raise
+        values = tuple((key, value) for (key, _), (_, value) in zip(grid, combo))
+        label = "_".join(lab(i, value) for lab, (i, value) in zip(labels, combo))
+        stem = f"c{cell_index:0{cw}d}" + (f"_{label}" if label else "")
+        for rep in range(reps):
+            run_seed = derive_seed(seed, cell_index, rep)
+            rhos = {}
+            for k, role in enumerate(ROLES):
+                rng = np.random.default_rng(np.random.SeedSequence(run_seed, spawn_key=(RHO_STREAM, k)))
+                rhos[role] = draw_rho(cell.rho[role], rng, f"{role}.rho")
+            config = replace(cell.config, seed=run_seed, rho_merge=rhos["merge"], rho_through=rhos["through"])
+            runs.append(RunSpec(f"{stem}_r{rep:0{rw}d}", len(runs), cell_index, rep, values, config))
+    return Scenario(
+        path=path,
+        name=str(data.get("name", path.stem)),
+        data=data,
+        sha256=content_hash(data),
+        text=text,
+        seed=seed,
+        repetitions=reps,
+        grid=tuple((k, tuple(v)) for k, v in grid),
+        runs=tuple(runs),
+    )
+
+
+def derive_seed(master_seed: int, cell: int, repetition: int) -> int:
+    """The seed of one run: from (master seed, cell, repetition) only (63 bits)."""
+    state = np.random.SeedSequence(master_seed, spawn_key=(cell, repetition)).generate_state(1, np.uint64)
+    return int(state[0] >> np.uint64(1))
+
+
+def _labellers(keys: list[str]):
+    def short(part: str) -> str:
+        return _UNIT_SUFFIX.sub("", part).replace("_", "-")
+
+    shorts = [short(k.split(".")[-1]) for k in keys]
+    names = [s if shorts.count(s) == 1 else "-".join(short(p) for p in k.split("."))
+             for s, k in zip(shorts, keys)]
+
+    def make(name):
+        return lambda i, value: f"{name}{_label_value(i, value)}"
+
+    return [make(n) for n in names]
+
+
+def _label_value(i: int, value: Any) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, (int, float)):
+        return format(value, "g").replace("-", "m").replace("+", "").replace(".", "p")
+    if isinstance(value, str):
+        return re.sub(r"[^A-Za-z0-9]+", "-", value).strip("-") or f"v{i}"
+    return f"v{i}"
+
+
+def _freeze(value: Any) -> Any:
+    if isinstance(value, dict):
+        return tuple((k, _freeze(v)) for k, v in value.items())
+    return value
+
+
+def _thaw(value: Any) -> Any:
+    if isinstance(value, tuple) and all(isinstance(x, tuple) and len(x) == 2 for x in value):
+        return {k: _thaw(v) for k, v in value}
+    return value
