@@ -113,7 +113,7 @@ class CostWeights:
     """``lambda_1``, on ``(v - v_d)^2`` [(m/s)^-2]."""
     heading: float = 10.0
     """``lambda_2``, on ``(theta - theta_d)^2`` [rad^-2]."""
-    steer_jerk: float = 1.0e3
+    steer_jerk: float = 0.1
     """``lambda_3``, on ``(Delta^3 phi)^2``, the third difference of the steering angle per
     input block [rad^-2]; scaled to the block length ``h`` by the planner."""
     merge_incentive: float = 1.0

@@ -32,6 +32,9 @@ from .mathns import CASADI
 from .risk import collision_risk, lane_crossing_risk, road_boundary_risk
 from .vehicle import rk4
 
+STATE_HEADING_BOUND_RAD = 0.6
+"""Plan headings are kept within this of ``pi/2`` (a lane change needs < 0.15 rad)."""
+
 _BASE_IPOPT = {
     "print_level": 0,
     "sb": "yes",
@@ -121,8 +124,16 @@ class Planner:
         self._g_sym = ca.vertcat(ca.vec(g_dyn), ca.vec(g_risk.T))
         self.n_w = self._w_sym.numel()
         self.n_g_dyn = 4 * N
-        lbw = np.concatenate([np.tile([0.0, 0.0, -1.0], M), np.tile([-np.inf, -np.inf, -np.inf, 0.0], N)])
-        ubw = np.concatenate([np.tile([1.0, 1.0, 1.0], M), np.full(4 * N, np.inf)])
+        # State bounds keep IPOPT's steps on a plausible road (the risks are the model's
+        # constraints; these only cut off regions where their sigmoids are flat): lateral
+        # within one lane width beyond the road, heading within STATE_HEADING_BOUND_RAD of
+        # the road direction, 0 <= v <= 2 v_d.
+        lw = track.lane_width_m
+        hb = STATE_HEADING_BOUND_RAD
+        lo_state = [-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0]
+        hi_state = [2.5 * lw, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps]
+        lbw = np.concatenate([np.tile([0.0, 0.0, -1.0], M), np.tile(lo_state, N)])
+        ubw = np.concatenate([np.tile([1.0, 1.0, 1.0], M), np.tile(hi_state, N)])
         self._lbw, self._ubw = lbw, ubw
         self._lbg = np.concatenate([np.zeros(4 * N), np.full(4 * N, -np.inf)])
         self._ubg = np.zeros(8 * N)
@@ -183,6 +194,7 @@ class Planner:
         sol = solver(**args)
         wall = time.perf_counter() - t0
         stats = solver.stats()
+        self.last_stats = stats
         w = np.asarray(sol["x"]).ravel()
         states, inputs = self.unpack(w, x0)
         return PlanSolution(
