@@ -88,8 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--rho-through", type=float, default=0.65, help="through driver's risk threshold")
     r.add_argument("--network", default=None, help="a .net.xml with a merge lane (default: networks/merge)")
     r.add_argument("--out", default="results/run", help="output folder (default results/run)")
-    r.add_argument("--controller", default="cei", choices=["cei", "keep-lane"],
-                   help="driver of both vehicles (default cei; keep-lane = keep speed and lane)")
+    r.add_argument("--controller", default="cei", choices=["cei", "keep-lane", "sumo:LC2013", "sumo:SL2015"],
+                   help="driver of both vehicles (default cei; keep-lane = keep speed and lane; "
+                        "sumo:* = SUMO's own lane-change model drives them)")
     r.add_argument("--lane-change-at", type=float, default=None, metavar="Y",
                    help="keep-lane only: the merging vehicle changes lanes from y = Y m on")
     r.add_argument("--max-time", type=float, default=60.0, help="stop after this many simulated s")
@@ -110,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--engine", choices=["processes", "dask"], default="processes")
     b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
     b.add_argument("--limit", type=int, default=None, help="run only the first N runs of the expansion")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_batch)
     return parser
 
