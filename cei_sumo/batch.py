@@ -30,15 +30,16 @@ drivers' ``*solver_time*`` statistics).
 
 **Engines.** ``processes``: a ``spawn`` ProcessPoolExecutor of ``--workers`` processes (libsumo
 runs one simulation per process, SPEC section 9), reused across runs (so a per-process planner
-cache is reused), at most two runs queued per worker. A worker process that dies (a crash in
+cache is reused), at most two runs queued per worker; local workers get ``OMP_NUM_THREADS=1``
+(and the OpenBLAS/MKL equivalents) unless set, so that N workers use N cores. A worker process that dies (a crash in
 native code) breaks the pool: the runs it held are retried one at a time in a new pool, and a
 run that kills its worker alone is recorded as failed. ``dask``: a ``LocalCluster`` of
 ``--workers`` single-threaded worker processes, or the cluster at ``--scheduler``. Workers
 return results to this process, which writes every file, so workers need no shared file system
 (the network file is sent along with each run).
 
-``python -m cei_sumo.batch bench SCENARIO`` measures the throughput (runs per minute) with 1 and
-2 workers (:func:`bench`).
+``python analysis/bench_batch.py SCENARIO`` measures the throughput (runs per minute) with 1 and
+2 workers.
 """
 
 from __future__ import annotations
@@ -51,7 +52,6 @@ import math
 import os
 import platform
 import re
-import shutil
 import signal
 import socket
 import sys
@@ -72,6 +72,8 @@ TIMING_COLUMNS = re.compile(r"wall|solver_time|build_time")
 """Columns of the summary that hold wall-clock timings (machine-dependent, not deterministic)."""
 
 MANIFEST_FORMAT = "cei-sumo-batch/1"
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+"""Set to 1 for local worker processes unless already set: one run per core, no oversubscription."""
 RUNS_PER_WORKER_QUEUED = 2
 
 
@@ -453,7 +455,7 @@ class BatchReport:
     failed: int = 0
     wall_s: float = 0.0
     completion_s: list = field(default_factory=list)
-    """Seconds from the batch start at which each run finished (for :func:`bench`)."""
+    """Seconds from the batch start at which each run finished (analysis/bench_batch.py)."""
     summary: pd.DataFrame | None = None
 
 
@@ -477,6 +479,8 @@ def run_batch(scenario: Scenario, out: str | os.PathLike, *, workers: int | None
         engine = "dask"
     if engine not in ("processes", "dask"):
         raise BatchError(f"--engine: expected 'processes' or 'dask', got {engine!r}")
+    for name in THREAD_VARIABLES:  # inherited by the worker processes started below
+        os.environ.setdefault(name, "1")
     store = ResultStore(out)
     store.open(scenario, {"started_utc": _now(), "engine": engine, "workers": workers, "scheduler": scheduler,
                           "limit": limit, "host": socket.gethostname(), "cei_sumo_version": __version__,
@@ -504,8 +508,13 @@ def _run_pending(scenario, store, workers, engine, scheduler, limit, progress) -
         spec = specs[result["run_id"]]
         row = {**spec.parameters(), "status": result["status"], "error": result.get("error")}
         if result["status"] == "ok":
-            store.write_result(spec.run_id, result["trace"], {**row, **result["outcome"]})
-        else:
+            try:
+                store.write_result(spec.run_id, result["trace"], {**row, **result["outcome"]})
+            except (OSError, ValueError, TypeError) as exc:  # e.g. a trace column parquet cannot hold
+                result = {**result, "status": "failed", "error": f"writing the result: {_one_line(exc)}",
+                          "traceback": traceback.format_exc()}
+                row.update(status="failed", error=result["error"])
+        if result["status"] != "ok":
             report.failed += 1
             row["task_wall_s"] = result.get("task_wall_s", math.nan)
             store.write_failure(spec.run_id, row, result.get("traceback", ""))
@@ -560,54 +569,3 @@ def main(args: argparse.Namespace) -> int:
           + (f", {failed_total} failed (see runs/*.error.json; re-run to retry)" if failed_total else "")
           + f"; summary: {Path(args.out) / 'summary.parquet'}")
     return 1 if report.failed else 0
-
-
-# -- throughput benchmark -------------------------------------------------------------------------
-
-def bench(scenario_path: str, workers_list: list[int], limit: int | None, engine: str = "processes") -> list[dict]:
-    """Runs per minute of a scenario with each worker count (fresh temporary folders).
-
-    ``total``: all selected runs over the whole batch wall time (incl. starting the pool);
-    ``steady``: runs finished after the first ``workers`` ones, over the time from the
-    ``workers``-th to the last completion (excludes start-up).
-    """
-    scenario = load_scenario(scenario_path)
-    rows = []
-    for n in workers_list:
-        out = Path(tempfile.mkdtemp(prefix=f"cei-sumo-bench-{n}-"))
-        try:
-            rep = run_batch(scenario, out, workers=n, engine=engine, limit=limit, progress=False)
-        finally:
-            shutil.rmtree(out, ignore_errors=True)
-        c = sorted(rep.completion_s)
-        steady = (len(c) - n) / (c[-1] - c[n - 1]) * 60 if len(c) > n and c[-1] > c[n - 1] else math.nan
-        rows.append({"workers": n, "runs": rep.ran, "failed": rep.failed, "wall_s": rep.wall_s,
-                     "runs_per_min_total": rep.ran / rep.wall_s * 60, "runs_per_min_steady": steady})
-    return rows
-
-
-def _bench_main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m cei_sumo.batch bench",
-                                description="throughput of a batch with 1 and 2 (or more) workers")
-    p.add_argument("scenario")
-    p.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
-    p.add_argument("--limit", type=int, default=None, help="only the first N runs")
-    p.add_argument("--engine", choices=["processes", "dask"], default="processes")
-    args = p.parse_args(argv)
-    rows = bench(args.scenario, [int(w) for w in args.workers.split(",")], args.limit, args.engine)
-    base = rows[0]
-    print(f"{'workers':>7} {'runs':>5} {'wall s':>7} {'runs/min':>9} {'speed-up':>8} "
-          f"{'steady runs/min':>15} {'speed-up':>8}")
-    for r in rows:
-        print(f"{r['workers']:>7} {r['runs']:>5} {r['wall_s']:>7.1f} {r['runs_per_min_total']:>9.1f} "
-              f"{r['runs_per_min_total'] / base['runs_per_min_total']:>8.2f} {r['runs_per_min_steady']:>15.1f} "
-              f"{r['runs_per_min_steady'] / base['runs_per_min_steady']:>8.2f}")
-    return 0
-
-
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "bench":
-        sys.exit(_bench_main(sys.argv[2:]))
-    print("usage: python -m cei_sumo.batch bench SCENARIO [--workers 1,2] [--limit N]  "
-          "(batches: cei-sumo batch)", file=sys.stderr)
-    sys.exit(2)
