@@ -137,3 +137,11 @@ def test_sumo_options():
     assert baseline.sumo_options({"SL2015"}) == ["--lateral-resolution", "0.8"]
     assert baseline.sumo_options(set()) == []
     assert math.isclose(baseline.LANECHANGE_DURATION_S, 3.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("merge, through", [("cei", "sumo:LC2013"), ("sumo:SL2015", "cei")])
+def test_mixed_pair_with_a_cei_driver(merge, through):
+    """A CEI driver observes the SUMO vehicle through bridge.read (several seconds per run)."""
+    s = run(RunConfig(merge_controller=merge, through_controller=through, max_time_s=30.0)).summary
+    assert s["end_reason"] == "end_of_road" and not s["collision"] and s["merged"]
