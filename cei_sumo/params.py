@@ -135,7 +135,7 @@ class PlannerParams:
     """Risk constraint of a normal replan, as a fraction of ``rho``."""
     retry_fraction: float = 0.95
     """Looser constraint used on the step after an emergency plan, fraction of ``rho``."""
-    max_iter: int = 150
+    max_iter: int = 100
     """IPOPT iteration cap per solve (never a wall-time cap: determinism)."""
     tol: float = 1.0e-4
     """IPOPT tolerance."""

@@ -40,7 +40,8 @@ def hand_boundary(x, y) -> float:
     s_rb = 0.5 + 0.5 * math.tanh(10 * (x - 1.75))
     s_lat = 0.5 - 0.5 * math.tanh(0.5 * (x - 1.75 + 1))
     s_lon = 0.5 + 0.5 * math.tanh(0.05 * (y - 300 + 25))
-    return s_rb * (1 - math.exp(-4 * (s_lat**2 + s_lon**2))) + s_lb
+    s_re = 0.5 + 0.5 * math.tanh(10 * (x - 5.25))  # merge lane's outer edge (added to eq. 9)
+    return s_rb * (1 - math.exp(-4 * (s_lat**2 + s_lon**2))) + s_lb + s_re
 
 
 def hand_crossing(x, theta) -> float:
@@ -126,6 +127,14 @@ def test_boundary_by_hand_on_a_grid():
     got = risk.road_boundary_risk(X, Y, TR)
     hand = np.vectorize(hand_boundary)(X, Y)
     assert got == pytest.approx(hand, abs=1e-14)
+
+
+def test_boundary_rises_at_the_merge_lane_outer_edge():
+    # Fig. 2B: risk ~1 outside the road on both sides; the outer edge is x = 3 lw / 2
+    ys = np.array([0.0, 150.0, 250.0])
+    assert np.all(risk.road_boundary_risk(np.full(3, 1.5 * LW), ys, TR) == pytest.approx(0.5, abs=0.03))
+    assert np.all(risk.road_boundary_risk(np.full(3, 1.5 * LW + 0.75), ys, TR) > 0.99)
+    assert np.all(risk.road_boundary_risk(np.full(3, LW + 0.5), ys, TR) < 0.05)
 
 
 def test_boundary_shape():

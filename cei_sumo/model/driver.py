@@ -96,18 +96,27 @@ class CEIDriver:
     # -- planning ----------------------------------------------------------------------------
 
     def _guesses(self, own: np.ndarray):
-        """Initial guesses ``(w0, lam, label)`` in the order they are tried."""
+        """Initial guesses ``(w0, lam, label)`` in the order they are tried.
+
+        The continued plan first (with the previous solution's multipliers, shifted, when it
+        came from a solve). With ``multi_start``, on a normal replan, then one pure-pursuit
+        roll-out per tactical side (full accel = go ahead, moderate brake = fall behind; both
+        end in the through lane). On the retry after an emergency plan only the continued
+        (emergency) plan is tried, so that a conflict with no feasible way out costs one
+        capped solve per step rather than three (the failure spiral of SPEC section 6).
+        """
         planner = self.planner
         if self.plan_states is not None:
             lam = None
             if self._last_solution is not None:
-                lam = planner.shift_multipliers(self._last_solution.lam_g, self._last_solution.lam_x,
-                                                self._steps_since_solve)[::-1]
+                lam_g, lam_x = planner.shift_multipliers(self._last_solution.lam_g, self._last_solution.lam_x,
+                                                         self._steps_since_solve)
+                lam = (lam_x, lam_g)
             yield planner.pack(self.plan_states, self.plan_inputs), lam, "continued"
-            if not self.params.planner.multi_start:
+            if not self.params.planner.multi_start or self.emergency_last:
                 return
         target = 0.0  # both vehicles end up in the through lane
-        for label, ua, ud in (("accel", 1.0, 0.0), ("hold", 0.0, 0.0), ("brake", 0.0, 0.25)):
+        for label, ua, ud in (("accel", 1.0, 0.0), ("brake", 0.0, 0.25)):
             states, inputs = self.rollouts.pursuit(own, ua, ud, target)
             yield planner.pack(states, inputs), None, label
 
@@ -133,13 +142,24 @@ class CEIDriver:
             risk = self.evaluate(states[1:], belief)
             if max(risk) <= rho:
                 self.plan_states, self.plan_inputs = states, sol.inputs
-                self.tail_target_x_m = float(states[-1, 0])
+                self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])
                 self._last_solution = sol
                 self._steps_since_solve = 0
                 self.emergency_last = False
                 return status, iterations
         self._emergency(own, belief)
         return status, iterations
+
+    def _nearest_lane_centre(self, x_m: float) -> float:
+        """The lane centre the continued plan's tail holds: the one nearest the plan's end.
+
+        "Continue the plan" = keep speed and lateral position (section II-A); holding the
+        lane rather than an off-centre end point keeps the tail's lane-crossing risk (eq. 10,
+        high anywhere > 0.26 m off a lane centre while driving straight) from triggering
+        replans mid-manoeuvre.
+        """
+        centres = np.asarray(self.params.track.lane_centres_m)
+        return float(centres[np.argmin(np.abs(centres - x_m))])
 
     def _emergency(self, own: np.ndarray, belief: Belief) -> None:
         """Best of {full accel, full brake} x {through lane, merge lane} pure-pursuit roll-outs."""

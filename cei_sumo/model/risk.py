@@ -23,14 +23,20 @@ functions use only arithmetic, ``xp.tanh``, ``xp.erf``, ``xp.exp``, ``xp.sqrt`` 
       s_rb     = 1/2 + 1/2 tanh(10 (x - lw/2))
       s_m,lat  = 1/2 - 1/2 tanh(0.5 (x - lw/2 + 1))
       s_m,lon  = 1/2 + 1/2 tanh(0.05 (y - l_ml + 25))
-      r_bound  = s_rb (1 - exp(-4 (s_m,lat^2 + s_m,lon^2))) + s_lb
+      s_re     = 1/2 + 1/2 tanh(10 (x - 3 lw/2))          (added, see below)
+      r_bound  = s_rb (1 - exp(-4 (s_m,lat^2 + s_m,lon^2))) + s_lb + s_re
 
   ``s_rb`` switches on at the lane marking between the two lanes (not at the merge lane's
   outer edge): in the merge lane the risk is the shallow ``1 - exp(...)`` term, which rises
   towards the merge lane's end. As printed (and as SPEC keeps it), nothing rises at the merge
   lane's *outer* (right) edge: ``s_m,lat`` decreases with ``x``, so the risk there is
-  ``~0.01`` before ``y = 250``. The through road's right edge beyond the merge lane's end is
-  covered by ``s_m,lon -> 1``.
+  ``~0.01`` before ``y = 250``. Fig. 2B shows the risk rising to 1 outside the road on both
+  sides, and without that edge the planner found plans that leave the road to the right
+  (``x ~ 4.9``, heading -0.35 rad: lane-crossing risk 0 by the heading factor, boundary risk
+  ~0). So the outer edge gets the same steep sigmoid as the left edge, ``s_re``, centred on
+  the merge lane's outer edge ``x = 3 lw / 2``. It is ``< 1e-15`` at the merge-lane centre, so
+  every reference value of SPEC section 5 is unchanged. The through road's right edge beyond
+  the merge lane's end is covered by ``s_m,lon -> 1``.
 - **Lane crossing**, eq. (10) as printed, summed over the lane centres ``{0, lw}``::
 
       f_cr    = sum_l (1 - exp(-20 (x - x_lc)^2 / 2))
@@ -116,7 +122,8 @@ def road_boundary_risk(x_p, y_p, track: TrackParams, xp=NUMPY):
     s_rb = 0.5 + 0.5 * xp.tanh(10.0 * (x_p - half_lw))
     s_lat = 0.5 - 0.5 * xp.tanh(0.5 * (x_p - half_lw + 1.0))
     s_lon = 0.5 + 0.5 * xp.tanh(0.05 * (y_p - track.merge_lane_length_m + 25.0))
-    return s_rb * (1.0 - xp.exp(-4.0 * (s_lat * s_lat + s_lon * s_lon))) + s_lb
+    s_re = 0.5 + 0.5 * xp.tanh(10.0 * (x_p - 3.0 * half_lw))
+    return s_rb * (1.0 - xp.exp(-4.0 * (s_lat * s_lat + s_lon * s_lon))) + s_lb + s_re
 
 
 def lane_crossing_risk(x_p, theta_p, track: TrackParams, xp=NUMPY):
