@@ -30,13 +30,15 @@ drivers' ``*solver_time*`` statistics).
 
 **Engines.** ``processes``: a ``spawn`` ProcessPoolExecutor of ``--workers`` processes (libsumo
 runs one simulation per process, SPEC section 9), reused across runs (so a per-process planner
-cache is reused), at most two runs queued per worker; local workers get ``OMP_NUM_THREADS=1``
-(and the OpenBLAS/MKL equivalents) unless set, so that N workers use N cores. A worker process that dies (a crash in
-native code) breaks the pool: the runs it held are retried one at a time in a new pool, and a
-run that kills its worker alone is recorded as failed. ``dask``: a ``LocalCluster`` of
-``--workers`` single-threaded worker processes, or the cluster at ``--scheduler``. Workers
-return results to this process, which writes every file, so workers need no shared file system
-(the network file is sent along with each run).
+cache is reused), at most two runs queued per worker. Local workers write their results into
+``DIR`` themselves (the same atomic writes; it keeps the client process idle, which matters for
+short runs) and get ``OMP_NUM_THREADS=1`` (and the OpenBLAS/MKL equivalents) unless set, so that
+N workers use N cores. A worker process that dies (a crash in native code) breaks the pool: the
+runs it held are retried one at a time in a new pool, and a run that kills its worker alone is
+recorded as failed. ``dask``: a ``LocalCluster`` of ``--workers`` single-threaded worker
+processes, or the cluster at ``--scheduler``; Dask workers return each run's trace and outcome
+to this process, which writes the files, so they need no shared file system (the network file is
+sent along with each run).
 
 ``python analysis/bench_batch.py SCENARIO`` measures the throughput (runs per minute) with 1 and
 2 workers.
@@ -298,12 +300,40 @@ def _network_file(name: str, xml: bytes) -> str:
 
 
 def execute(task: dict) -> dict:
-    """Run one task on this (worker) process and return its outcome; never raises for a run error.
+    """Run one task on this (worker) process; never raises for a run error.
 
-    ``task``: ``run_id``, ``config`` (RunConfig), ``network_xml`` (bytes of the network file).
+    ``task``: ``run_id``, ``config`` (RunConfig), ``network_xml`` (bytes of the network file or
+    None), ``row`` (the run's parameter columns) and ``out`` (the results folder, or None).
     Returns ``run_id``, ``status`` (``"ok"``/``"failed"``), ``outcome`` (the scalar entries of the
-    run's summary), ``trace`` (DataFrame), or ``error`` and ``traceback``; ``task_wall_s``.
+    run's summary) and ``trace`` (DataFrame), or ``error`` and ``traceback``; ``task_wall_s``.
+    With ``out`` (local workers), the worker stores the result itself (:func:`store_result`:
+    less work for the client process) and returns only ``run_id``, ``status``, ``error``,
+    ``written = True``.
     """
+    result = _execute(task)
+    if task.get("out") is None:
+        return result
+    result = store_result(ResultStore(task["out"]), task["row"], result)
+    return {k: result.get(k) for k in ("run_id", "status", "error")} | {"written": True}
+
+
+def store_result(store: "ResultStore", params: dict, result: dict) -> dict:
+    """Write a run's result (trace, then row) or its failure record; return the result as stored."""
+    row = {**params, "status": result["status"], "error": result.get("error")}
+    if result["status"] == "ok":
+        try:
+            store.write_result(result["run_id"], result["trace"], {**row, **result["outcome"]})
+            return result
+        except (OSError, ValueError, TypeError) as exc:  # e.g. a trace column parquet cannot hold
+            result = {**result, "status": "failed", "error": f"writing the result: {_one_line(exc)}",
+                      "traceback": traceback.format_exc()}
+            row.update(status="failed", error=result["error"])
+    row["task_wall_s"] = result.get("task_wall_s", math.nan)
+    store.write_failure(result["run_id"], row, result.get("traceback", ""))
+    return result
+
+
+def _execute(task: dict) -> dict:
     from .simulation import run
     from .sumo.network import read_merge_network
 
@@ -498,26 +528,21 @@ def _run_pending(scenario, store, workers, engine, scheduler, limit, progress) -
     pending = [s for s in selected if not store.is_done(s.run_id)]
     report = BatchReport(selected=len(selected), already_done=len(selected) - len(pending))
     specs = {s.run_id: s for s in pending}
-    networks = {name: Path(name).read_bytes() for name in {s.config.network for s in pending}}
-    tasks = [{"run_id": s.run_id, "config": s.config, "network_xml": networks[s.config.network]} for s in pending]
+    networks = {name: Path(name).read_bytes() for name in {s.config.network for s in pending}}  # for Dask
+    local = engine == "processes"  # local workers write their results themselves
+    tasks = [{"run_id": s.run_id, "config": s.config, "row": s.parameters(),
+              "network_xml": None if local else networks[s.config.network],
+              "out": str(store.root) if local else None} for s in pending]
     bar = tqdm(total=len(selected), initial=report.already_done, desc=scenario.name, unit="run",
                file=sys.stderr, disable=not progress or not pending, dynamic_ncols=True, smoothing=0.1)
     t0 = time.perf_counter()
 
     def handle(result: dict) -> None:
         spec = specs[result["run_id"]]
-        row = {**spec.parameters(), "status": result["status"], "error": result.get("error")}
-        if result["status"] == "ok":
-            try:
-                store.write_result(spec.run_id, result["trace"], {**row, **result["outcome"]})
-            except (OSError, ValueError, TypeError) as exc:  # e.g. a trace column parquet cannot hold
-                result = {**result, "status": "failed", "error": f"writing the result: {_one_line(exc)}",
-                          "traceback": traceback.format_exc()}
-                row.update(status="failed", error=result["error"])
+        if not result.get("written"):
+            result = store_result(store, spec.parameters(), result)
         if result["status"] != "ok":
             report.failed += 1
-            row["task_wall_s"] = result.get("task_wall_s", math.nan)
-            store.write_failure(spec.run_id, row, result.get("traceback", ""))
             bar.write(f"{spec.run_id}: FAILED: {result['error']}", file=sys.stderr)
         report.ran += 1
         report.completion_s.append(time.perf_counter() - t0)
