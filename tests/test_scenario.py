@@ -261,3 +261,16 @@ def test_cli_reports_bad_scenario_in_one_line_with_exit_code_2(tmp_path):
     debug = subprocess.run([sys.executable, "-m", "cei_sumo.cli", "--debug", *cmd[3:]], capture_output=True,
                            text=True, timeout=120)
     assert debug.returncode != 0 and "Traceback" in debug.stderr
+
+
+def test_the_readme_example_is_a_valid_scenario(tmp_path):
+    readme = REPO / "README.md"
+    if not readme.exists():
+        pytest.skip("no README.md")
+    section = readme.read_text().split("## Batch runs and scenario files", 1)[-1]
+    example = section.split("```toml\n", 1)[1].split("```", 1)[0]
+    sc = load_scenario(write(tmp_path, example, "example.toml"))
+    assert len(sc.runs) == 900
+    c = sc.runs[0].config
+    assert c.driver_params("merge").belief.comfortable_accel_mps2 == 1.2
+    assert dict(c.through_vtype) == {"lcCooperative": 1.0}
