@@ -137,6 +137,10 @@ class PlannerParams:
     """Looser constraint used on the step after an emergency plan, fraction of ``rho``."""
     max_iter: int = 100
     """IPOPT iteration cap per solve (never a wall-time cap: determinism)."""
+    retry_max_iter: int = 20
+    """Iteration cap of the retry solve on the step after an emergency plan: in a conflict
+    with no feasible way out the paper's rule retries every step, so each retry must be
+    cheap (SPEC section 6, the failure spiral)."""
     tol: float = 1.0e-4
     """IPOPT tolerance."""
     weights: CostWeights = field(default_factory=CostWeights)

@@ -34,6 +34,8 @@ from .risk import risk_per_point
 from .vehicle import CasadiRollouts, clipped_step, pursuit_inputs
 
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+BEHIND_MARGIN_M = 5.0
+"""Clearance the ``behind`` initial guess waits for before it merges, m (guess only)."""
 
 
 class CEIDriver:
@@ -95,60 +97,108 @@ class CEIDriver:
 
     # -- planning ----------------------------------------------------------------------------
 
-    def _guesses(self, own: np.ndarray):
+    def _tactical_guesses(self, own: np.ndarray, belief: Belief):
+        """One pure-pursuit manoeuvre per tactical side, as initial guesses ``(label, states, inputs)``.
+
+        The problem is non-convex in one choice, ahead of the other vehicle or behind it
+        (SPEC section 6), so each side gets its own guess:
+
+        - ``ahead``: full acceleration until the desired speed, then hold; merge (or keep the
+          through lane) at once;
+        - ``behind``: brake moderately (``u_d = 0.25``, -1.5 m/s^2) in the current lane until
+          the believed position of the other vehicle is a car length plus ``BEHIND_MARGIN_M``
+          ahead, then full acceleration and (for the merging driver) the lane change.
+        """
+        p = self.params
+        n, dt = self.n_points, self.step_s
+        t = self.t_s
+        v0 = float(own[3])
+        n_acc = int(np.clip(np.ceil((p.desired_speed_mps - v0) / (p.vehicle.max_accel_mps2 * dt)), 0, n))
+        ua_ahead = (np.arange(n) < n_acc).astype(float)
+        yield ("ahead",) + self.rollouts.pursuit(own, ua_ahead, 0.0, 0.0)
+        decel = 0.25 * p.vehicle.max_decel_mps2
+        t_stop = v0 / decel
+        tb = np.minimum(t, t_stop)
+        y_brake = own[1] + v0 * tb - 0.5 * decel * tb**2
+        clear = belief.mu_m - y_brake > p.vehicle.length_m + BEHIND_MARGIN_M
+        k = int(np.argmax(clear)) if clear.any() else n
+        in_merge_lane = own[0] >= p.track.lane_width_m / 2
+        lane_now = p.track.lane_width_m if in_merge_lane else 0.0
+        steps = np.arange(n)
+        target = np.where(steps < k, lane_now, 0.0)
+        yield ("behind",) + self.rollouts.pursuit(own, (steps >= k).astype(float), 0.25 * (steps < k), target)
+
+    def _guesses(self, own: np.ndarray, belief: Belief):
         """Initial guesses ``(w0, lam, label)`` in the order they are tried.
 
         The continued plan first (with the previous solution's multipliers, shifted, when it
-        came from a solve). With ``multi_start``, on a normal replan, then one pure-pursuit
-        roll-out per tactical side (full accel = go ahead, moderate brake = fall behind; both
-        end in the through lane). On the retry after an emergency plan only the continued
-        (emergency) plan is tried, so that a conflict with no feasible way out costs one
-        capped solve per step rather than three (the failure spiral of SPEC section 6).
+        came from a solve). With ``multi_start``, on a normal replan, then one guess per
+        tactical side (:meth:`_tactical_guesses`). On the retry after an emergency plan only
+        the continued (emergency) plan is tried, so that a conflict with no feasible way out
+        costs one capped solve per step rather than three (the failure spiral of SPEC
+        section 6).
         """
         planner = self.planner
         if self.plan_states is not None:
             lam = None
-            if self._last_solution is not None:
+            if self._last_solution is not None and self._steps_since_solve < planner.n_points:
                 lam_g, lam_x = planner.shift_multipliers(self._last_solution.lam_g, self._last_solution.lam_x,
                                                          self._steps_since_solve)
                 lam = (lam_x, lam_g)
             yield planner.pack(self.plan_states, self.plan_inputs), lam, "continued"
             if not self.params.planner.multi_start or self.emergency_last:
                 return
-        target = 0.0  # both vehicles end up in the through lane
-        for label, ua, ud in (("accel", 1.0, 0.0), ("brake", 0.0, 0.25)):
-            states, inputs = self.rollouts.pursuit(own, ua, ud, target)
+        for label, states, inputs in self._tactical_guesses(own, belief):
             yield planner.pack(states, inputs), None, label
 
     def _replan(self, own: np.ndarray, belief: Belief) -> tuple[str, int]:
-        """Solve for a new plan; fall back to the emergency plan. Returns (status, iterations)."""
+        """Solve for a new plan; fall back to the emergency plan. Returns (status, iterations).
+
+        A solution is acceptable when the evaluator finds every risk part ``<= rho`` on the
+        plan as it will be executed. The first converged acceptable solution of the
+        continued plan is taken at once (the cheap, common case); otherwise all guesses are
+        solved and the acceptable one with the lowest cost wins, converged ones before
+        unconverged ones.
+        """
         pp = self.params.planner
         rho = self.params.rho
         bound = (pp.retry_fraction if self.emergency_last else pp.constraint_fraction) * rho
         p = self.planner.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, bound, self.phi_hist)
         status, iterations = "none", 0
         self.replans += 1
-        for w0, lam, _label in self._guesses(own):
-            sol = self.planner.solve(p, own, w0, lam)
+        cap = pp.retry_max_iter if self.emergency_last else pp.max_iter
+        best = None
+        for w0, lam, label in self._guesses(own, belief):
+            sol = self.planner.solve(p, own, w0, lam, max_iter=cap)
             self.solves += 1
             self.solve_times_s.append(sol.wall_s)
             self._row["solver_wall_s"] += sol.wall_s
-            status, iterations = sol.status, iterations + sol.iterations
-            if sol.status not in ACCEPTED_STATUSES:
+            self._row["solver_solves"] += 1
+            iterations += sol.iterations
+            converged = sol.status in ACCEPTED_STATUSES
+            if not converged:
                 self.solver_failures += 1
             if not np.all(np.isfinite(sol.inputs)):
                 continue
             states = self.rollouts.open_loop(own, sol.inputs)
-            risk = self.evaluate(states[1:], belief)
-            if max(risk) <= rho:
-                self.plan_states, self.plan_inputs = states, sol.inputs
-                self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])
-                self._last_solution = sol
-                self._steps_since_solve = 0
-                self.emergency_last = False
-                return status, iterations
-        self._emergency(own, belief)
-        return status, iterations
+            if max(self.evaluate(states[1:], belief)) > rho:
+                continue
+            rank = (not converged, sol.cost)
+            if best is None or rank < best[0]:
+                best = (rank, sol, states, label)
+            if converged and label == "continued":
+                break
+        if best is None:
+            self._emergency(own, belief)
+            return status if status != "none" else sol.status, iterations
+        _, sol, states, label = best
+        self.plan_states, self.plan_inputs = states, sol.inputs
+        self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])
+        self._last_solution = sol
+        self._steps_since_solve = 0
+        self.emergency_last = False
+        self._row["plan_guess"] = label
+        return sol.status, iterations
 
     def _nearest_lane_centre(self, x_m: float) -> float:
         """The lane centre the continued plan's tail holds: the one nearest the plan's end.
@@ -170,6 +220,7 @@ class CEIDriver:
                 score = max(self.evaluate(states[1:], belief))
                 if best is None or score < best[0]:
                     best = (score, states, inputs, target)
+        self.emergency_choice = best[3], best[2][0, 0], best[2][0, 1], best[0]
         _, self.plan_states, self.plan_inputs, self.tail_target_x_m = best
         self._last_solution = None
         self.emergency_last = True
@@ -186,7 +237,8 @@ class CEIDriver:
                          self.params.desired_speed_mps)
         self._row = {"obs_speed": obs.speed_mps, "obs_accel": obs.accel_mps2, "noise_speed": obs.noise_speed,
                      "noise_accel": obs.noise_accel, "replanned": False, "emergency": False,
-                     "solver_status": "", "solver_iterations": 0, "solver_wall_s": 0.0}
+                     "solver_status": "", "solver_iterations": 0, "solver_solves": 0, "solver_wall_s": 0.0,
+                     "plan_guess": ""}
         if self.plan_states is not None:
             self._continue_plan(own)
             self._steps_since_solve += 1

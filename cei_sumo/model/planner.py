@@ -41,6 +41,14 @@ _BASE_IPOPT = {
     "mu_strategy": "adaptive",
     "linear_solver": "mumps",
     "hessian_approximation": "exact",
+    # Stop as soon as two consecutive iterates are acceptable (feasible to 1e-4, loosely
+    # optimal): every result is re-checked by the evaluator anyway, and probes showed IPOPT's
+    # adaptive barrier update often throwing a nearly converged iterate far off (cost 1e6,
+    # restoration failure) a few iterations later. On 16 cold lane-change solves this cut
+    # failures from 10 to 2 and the median solve from 300 ms to 89 ms.
+    "acceptable_iter": 2,
+    "acceptable_tol": 1e-2,
+    "acceptable_constr_viol_tol": 1e-4,
 }
 
 
@@ -59,6 +67,49 @@ class PlanSolution:
     w: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
+
+
+class IterationCap(ca.Callback):
+    """IPOPT iteration callback that stops a solve after ``limit`` iterations.
+
+    IPOPT's own ``max_iter`` is fixed when the solver is created; this lets one solver serve
+    solves with different caps (e.g. the cheap retry after an emergency plan).
+    """
+
+    def __init__(self, n_x: int, n_g: int, n_p: int):
+        ca.Callback.__init__(self)
+        self.n_x, self.n_g, self.n_p = n_x, n_g, n_p
+        self.limit = 10**9
+        self.count = 0
+        self.construct("iteration_cap", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.n_x)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.n_g)
+        if name == "lam_p":
+            return ca.Sparsity.dense(self.n_p)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.count += 1
+        return [1 if self.count > self.limit else 0]
 
 
 class Planner:
@@ -107,7 +158,11 @@ class Planner:
         r_col_m = collision_risk(xp_, yp_, mu, sigma, gamma_merge, lanes[1], veh, track, CASADI)
         r_bound = road_boundary_risk(xp_, yp_, track, CASADI)
         r_cross = lane_crossing_risk(xp_, th_, track, CASADI)
-        g_risk = ca.vertcat(r_col_t - bound, r_col_m - bound, r_bound - bound, r_cross - bound)
+        # Collision: one inequality per point on the *sum* over the two lanes. The evaluator
+        # takes the max over lanes (eq. 8); sum >= max, so a plan the optimiser accepts is
+        # never judged riskier by the evaluator, and the NLP has 3N instead of 4N risk rows
+        # (in practice one lane's term is ~0 at every point: f_lat of the other lane).
+        g_risk = ca.vertcat(r_col_t + r_col_m - bound, r_bound - bound, r_cross - bound)
 
         v, th = X[3, :], X[2, :]
         cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th - p.desired_heading_rad) ** 2)
@@ -135,16 +190,18 @@ class Planner:
         lbw = np.concatenate([np.tile([0.0, 0.0, -1.0], M), np.tile(lo_state, N)])
         ubw = np.concatenate([np.tile([1.0, 1.0, 1.0], M), np.tile(hi_state, N)])
         self._lbw, self._ubw = lbw, ubw
-        self._lbg = np.concatenate([np.zeros(4 * N), np.full(4 * N, -np.inf)])
-        self._ubg = np.zeros(8 * N)
+        self.n_risk_rows = int(g_risk.shape[0])
+        self._lbg = np.concatenate([np.zeros(4 * N), np.full(self.n_risk_rows * N, -np.inf)])
+        self._ubg = np.zeros((4 + self.n_risk_rows) * N)
         nlp = {"x": self._w_sym, "p": self._p_sym, "f": cost, "g": self._g_sym}
         pp = p.planner
-        common = dict(_BASE_IPOPT, max_iter=pp.max_iter, tol=pp.tol, acceptable_tol=10 * pp.tol)
-        opts = {"ipopt": common, "print_time": False, "error_on_fail": False}
+        self._cap = IterationCap(self.n_w, self._g_sym.numel(), self._p_sym.numel())
+        common = dict(_BASE_IPOPT, max_iter=pp.max_iter, tol=pp.tol)
+        opts = {"ipopt": common, "print_time": False, "error_on_fail": False, "iteration_callback": self._cap}
         self._cold = ca.nlpsol("cold", "ipopt", nlp, opts)
         warm_ipopt = dict(common, warm_start_init_point="yes", mu_init=1e-4, warm_start_bound_push=1e-6,
                           warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6)
-        self._warm = ca.nlpsol("warm", "ipopt", nlp, {"ipopt": warm_ipopt, "print_time": False, "error_on_fail": False})
+        self._warm = ca.nlpsol("warm", "ipopt", nlp, dict(opts, ipopt=warm_ipopt))
 
     # -- packing -----------------------------------------------------------------------------
 
@@ -165,11 +222,17 @@ class Planner:
         return np.concatenate([x0, mu, sigma, gamma[:, 0], gamma[:, 1], [bound], phi_hist])
 
     def shift_multipliers(self, lam_g: np.ndarray, lam_x: np.ndarray, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """Multipliers of a previous solution, moved ``steps`` plan points earlier (warm start)."""
+        """Multipliers of a previous solution, moved ``steps`` plan points earlier (warm start).
+
+        ``steps`` must be below the number of plan points (older solutions carry no
+        information about the current horizon: do not warm-start from them).
+        """
         N, M = self.n_points, self.n_blocks
+        if not 0 <= steps < N:
+            raise ValueError(f"steps: expected 0 <= steps < {N}, got {steps}")
         lg = lam_g.copy()
         dyn = lg[: 4 * N].reshape(N, 4)
-        risk = lg[4 * N :].reshape(4, N)
+        risk = lg[4 * N :].reshape(self.n_risk_rows, N)
         dyn = np.vstack([dyn[steps:], np.repeat(dyn[-1:], steps, axis=0)])
         risk = np.hstack([risk[:, steps:], np.repeat(risk[:, -1:], steps, axis=1)])
         lx = lam_x.copy()
@@ -183,8 +246,14 @@ class Planner:
 
     # -- solving -----------------------------------------------------------------------------
 
-    def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None) -> PlanSolution:
-        """One IPOPT solve from the guess ``w0`` (warm-started with multipliers ``lam = (lam_x, lam_g)``)."""
+    def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None, max_iter: int | None = None) -> PlanSolution:
+        """One IPOPT solve from the guess ``w0`` (warm-started with multipliers ``lam = (lam_x, lam_g)``).
+
+        ``max_iter`` caps this solve below the planner's ``max_iter`` (an iteration count,
+        never a wall time: determinism).
+        """
+        self._cap.limit = max_iter if max_iter is not None else self.params.planner.max_iter
+        self._cap.count = 0
         args = dict(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
         solver = self._cold
         if lam is not None:

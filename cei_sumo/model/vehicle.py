@@ -191,8 +191,13 @@ class CasadiRollouts:
         out = np.asarray(self._open_loop(state0, inputs.T)).T
         return np.vstack([state0, out])
 
-    def pursuit(self, state0: np.ndarray, u_accel: float, u_brake: float, target_x_m: float):
-        """States ``(n+1, 4)`` and inputs ``(n, 3)`` of a constant-input pure-pursuit roll-out."""
-        cmd = np.tile([[u_accel], [u_brake], [target_x_m]], (1, self.n_steps))
+    def pursuit(self, state0: np.ndarray, u_accel, u_brake, target_x_m):
+        """States ``(n+1, 4)`` and inputs ``(n, 3)`` of a pure-pursuit roll-out.
+
+        ``u_accel``, ``u_brake`` and ``target_x_m`` are scalars (held) or per-step sequences
+        of length ``n`` (a manoeuvre: e.g. brake in the merge lane, then accelerate and merge).
+        """
+        cmd = np.vstack([np.broadcast_to(np.asarray(c, dtype=float), (self.n_steps,))
+                         for c in (u_accel, u_brake, target_x_m)])
         states, inputs = self._pursuit(state0, cmd)
         return np.vstack([state0, np.asarray(states).T]), np.asarray(inputs).T

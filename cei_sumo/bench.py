@@ -1,0 +1,99 @@
+"""Benchmarks (commands, not tests): ``python -m cei_sumo.bench planner``.
+
+``planner``: the NLP build time; the distribution of replan wall times (all solves of one
+replan together) and of single solves over the replans of a set of seeded runs in SUMO;
+the evaluator's time per step (risk of a 350-point plan against a belief), and a whole
+non-replanning driver step (observe, believe, continue the plan, evaluate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+import timeit
+
+import numpy as np
+
+
+def _percentiles(values) -> str:
+    v = np.asarray(values, dtype=float) * 1000.0
+    if v.size == 0:
+        return "none"
+    p = np.percentile(v, [10, 50, 90, 99])
+    return (f"n={v.size}  median {p[1]:.1f} ms  p10 {p[0]:.1f}  p90 {p[2]:.1f}  p99 {p[3]:.1f}  "
+            f"max {v.max():.1f}  mean {v.mean():.1f}")
+
+
+def bench_planner(args: argparse.Namespace) -> int:
+    from .model.belief import believe
+    from .model.driver import CEIDriver
+    from .model.planner import Planner
+    from .params import DriverParams
+    from .simulation import RunConfig, run
+
+    t0 = time.perf_counter()
+    Planner(DriverParams(is_merging=True))
+    print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")
+
+    replans, solves, sim_s, wall_s = [], [], 0.0, 0.0
+    conditions = list(itertools.product(args.gaps, args.dvs))
+    for seed in range(args.seeds):
+        for gap, dv in conditions:
+            res = run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed))
+            tr = res.trace
+            rp = tr[tr["replanned"].astype(bool)]
+            replans.extend(rp["solver_wall_s"].tolist())
+            solves.extend((rp["solver_wall_s"] / rp["solver_solves"].clip(lower=1)).tolist())
+            s = res.summary
+            sim_s += s["duration_s"]
+            wall_s += s["wall_time_s"]
+            print(f"  gap {gap:g} dv {dv:g} seed {seed}: {len(rp)} replans, "
+                  f"emergencies {s['merge_emergency_plans']}+{s['through_emergency_plans']}, "
+                  f"{s['duration_s']:.1f} s simulated in {s['wall_time_s']:.1f} s", flush=True)
+    print(f"replan wall time:  {_percentiles(replans)}")
+    print(f"mean solve time per replan (replan time / solves): {_percentiles(solves)}")
+    print(f"runs: {sim_s:.1f} s simulated in {wall_s:.1f} s wall (real-time factor {sim_s / max(wall_s, 1e-9):.2f})")
+
+    driver = CEIDriver(DriverParams(rho=0.625, is_merging=True), np.random.default_rng(0), 27.8)
+    own = np.array([3.5, 170.0, np.pi / 2, 19.5])
+    other = np.array([0.0, 135.0, np.pi / 2, 27.8])
+    driver.step(own, other, 0.0)
+    obs = driver.observer.observe(*other, 0.0)
+    belief = believe(obs, driver.t_s, False, driver.params.belief, driver.params.track, 27.8)
+    plan = driver.plan_states[1:]
+    n = 2000
+    per = timeit.timeit(lambda: driver.evaluate(plan, belief), number=n) / n
+    print(f"evaluator (3 risk parts, {len(plan)} plan points): {per * 1e6:.0f} us per step")
+    state = own.copy()
+    steps = []
+    for _ in range(200):
+        t1 = time.perf_counter()
+        u = driver.step(state, other, 0.0)
+        if not driver.trace()["replanned"]:
+            steps.append(time.perf_counter() - t1)
+        from .model.vehicle import step as vstep
+
+        state = vstep(state, u, driver.params.vehicle)
+        other = vstep(other, np.zeros(3), driver.params.vehicle)
+    if steps:
+        print(f"driver step without replan (observe, believe, continue, evaluate): "
+              f"median {np.median(steps) * 1e6:.0f} us over {len(steps)} steps")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m cei_sumo.bench", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="what", required=True)
+    p = sub.add_parser("planner", help="planner build/solve times and evaluator time")
+    p.add_argument("--seeds", type=int, default=1, help="seeds per condition (default 1)")
+    p.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
+    p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
+    p.set_defaults(func=bench_planner)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
