@@ -43,7 +43,8 @@ class CEIDriver:
 
     ``rng`` seeds the driver's observation noise (a run spawns one stream per driver).
     ``other_initial_speed_mps`` fills the observation memory at the start (SPEC section 3).
-    A prebuilt ``planner`` for the same parameters may be passed in to skip the build.
+    The NLP is built once per process for each parameter set (:meth:`Planner.shared`); a
+    prebuilt ``planner`` for the same parameters may also be passed in.
     """
 
     def __init__(
@@ -57,7 +58,7 @@ class CEIDriver:
         self.params = params
         self.step_s = step_s
         self.observer = Observer(params.communication, rng, other_initial_speed_mps, step_s)
-        self.planner = planner if planner is not None else Planner(params, step_s)
+        self.planner = planner if planner is not None else Planner.shared(params, step_s)
         self.n_points = self.planner.n_points
         self.t_s = self.planner.t_s
         self.rollouts = CasadiRollouts(params.vehicle, params.pure_pursuit, self.n_points, step_s)

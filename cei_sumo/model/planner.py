@@ -22,7 +22,7 @@ Every solve is capped by iterations, never by wall time (determinism).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -112,8 +112,26 @@ class IterationCap(ca.Callback):
         return [1 if self.count > self.limit else 0]
 
 
+_SHARED: dict = {}
+
+
 class Planner:
     """The NLP of one driver, built once; :meth:`solve` re-solves it with new parameters."""
+
+    @classmethod
+    def shared(cls, params: DriverParams, step_s: float = STEP_S) -> "Planner":
+        """A planner for these parameters, built once per process and then reused.
+
+        The NLP does not depend on ``rho`` (the bound is a parameter of each solve), so
+        drivers that differ only in their risk threshold share one build. A planner keeps no
+        state between solves that affects results (warm starts are passed in by the
+        driver), so reuse does not change any run's outcome.
+        """
+        key = (replace(params, rho=0.0), step_s)
+        planner = _SHARED.get(key)
+        if planner is None:
+            planner = _SHARED[key] = cls(params, step_s)
+        return planner
 
     def __init__(self, params: DriverParams, step_s: float = STEP_S):
         self.params = params
