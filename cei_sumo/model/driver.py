@@ -213,15 +213,20 @@ class CEIDriver:
         return float(centres[np.argmin(np.abs(centres - x_m))])
 
     def _emergency(self, own: np.ndarray, belief: Belief) -> None:
-        """Best of {full accel, full brake} x {through lane, merge lane} pure-pursuit roll-outs."""
+        """Best of {full accel, full brake} x {through lane, merge lane} pure-pursuit roll-outs.
+
+        Scored by ``max(R_col, R_bound, R_cross)`` (section II-A); ties, which are common
+        because every pure-pursuit lane completion carries the same lane-crossing risk, go to
+        the lowest sum of the three parts.
+        """
         best = None
         for ua, ud in ((1.0, 0.0), (0.0, 1.0)):
             for target in self.params.track.lane_centres_m:
                 states, inputs = self.rollouts.pursuit(own, ua, ud, target)
-                score = max(self.evaluate(states[1:], belief))
+                risk = self.evaluate(states[1:], belief)
+                score = (max(risk), sum(risk))  # ties (e.g. equal lane-crossing risk) by the total
                 if best is None or score < best[0]:
                     best = (score, states, inputs, target)
-        self.emergency_choice = best[3], best[2][0, 0], best[2][0, 1], best[0]
         _, self.plan_states, self.plan_inputs, self.tail_target_x_m = best
         self._last_solution = None
         self.emergency_last = True
