@@ -38,6 +38,13 @@ BEHIND_MARGIN_M = 5.0
 """Clearance the ``behind`` initial guess waits for before it merges, m (guess only)."""
 
 
+def belief_speed(belief: Belief, dt_s: float) -> float:
+    """The other vehicle's believed speed now, from the first two belief points, m/s."""
+    if len(belief.mu_m) < 2:
+        return 0.0
+    return (belief.mu_m[1] - belief.mu_m[0]) / dt_s
+
+
 class CEIDriver:
     """One CEI driver controlling one vehicle and perceiving one other vehicle.
 
@@ -108,7 +115,9 @@ class CEIDriver:
           through lane) at once;
         - ``behind``: brake moderately (``u_d = 0.25``, -1.5 m/s^2) in the current lane until
           the believed position of the other vehicle is a car length plus ``BEHIND_MARGIN_M``
-          ahead, then full acceleration and (for the merging driver) the lane change.
+          ahead, then full acceleration and (for the merging driver) the lane change;
+        - ``follow`` (only when closing on a slower vehicle believed ahead): brake at -3 m/s^2
+          to its believed speed, then hold speed and lane.
         """
         p = self.params
         n, dt = self.n_points, self.step_s
@@ -128,6 +137,11 @@ class CEIDriver:
         steps = np.arange(n)
         target = np.where(steps < k, lane_now, 0.0)
         yield ("behind",) + self.rollouts.pursuit(own, (steps >= k).astype(float), 0.25 * (steps < k), target)
+        v_other = max(float(belief_speed(belief, dt)), 0.0)
+        if v0 > v_other and belief.mu_m[0] > own[1]:
+            # closing on a slower vehicle ahead: brake at -3 m/s^2 to its believed speed, then hold
+            n_brake = int(np.clip(np.ceil((v0 - v_other) / (0.5 * p.vehicle.max_decel_mps2 * dt)), 1, n))
+            yield ("follow",) + self.rollouts.pursuit(own, 0.0, 0.5 * (steps < n_brake), lane_now)
 
     def _guesses(self, own: np.ndarray, belief: Belief):
         """Initial guesses ``(w0, lam, label)`` in the order they are tried.
