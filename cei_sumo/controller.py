@@ -23,6 +23,10 @@ from .sumo.bridge import SumoBridge
 
 
 @dataclass
+PAIR_COLOURS = {True: (255, 140, 0, 255), False: (30, 110, 255, 255)}
+"""sumo-gui colours: merging vehicle orange, through vehicle blue (as in the paper's figures)."""
+
+
 class ControlledVehicle:
     """One vehicle of the pair: its driver, its model state and its last inputs."""
 
@@ -49,10 +53,12 @@ class PairController:
 
     def insert(self) -> None:
         """Add both vehicles to SUMO at their current model states and take them over."""
-        colours = {self.merging.vehicle_id: (255, 140, 0, 255), self.through.vehicle_id: (30, 110, 255, 255)}
         for cv in self.vehicles:
-            self.bridge.add_controlled(cv.vehicle_id, cv.state, cv.vehicle, type_id=f"cei_{cv.vehicle_id}",
-                                       color=colours[cv.vehicle_id])
+            self._insert_vehicle(cv)
+
+    def _insert_vehicle(self, cv: ControlledVehicle) -> None:
+        self.bridge.add_controlled(cv.vehicle_id, cv.state, cv.vehicle, type_id=f"cei_{cv.vehicle_id}",
+                                   color=PAIR_COLOURS[cv is self.merging])
 
     def take_over(self) -> None:
         """Take over two vehicles already in SUMO, starting from the states SUMO reports."""
@@ -69,21 +75,25 @@ class PairController:
         m.inputs, t.inputs = m_inputs, t_inputs
 
     def advance(self) -> None:
-        """Integrate both vehicles over one step with our model and place them in SUMO.
+        """Integrate both vehicles over one step with our model and place them in SUMO."""
+        for cv in self.vehicles:
+            self._advance_vehicle(cv)
+
+    def _advance_vehicle(self, cv: ControlledVehicle) -> None:
+        """One step of our model for one vehicle, then place it in SUMO.
 
         A vehicle whose front passes the end of the through road leaves SUMO (it is
         removed; ``moveToXY`` cannot place it off the network); its model state goes on.
         """
-        for cv in self.vehicles:
-            new = vehicle_step(cv.state, cv.inputs, cv.vehicle, self.step_s)
-            cv.accel_mps2 = float((new[3] - cv.state[3]) / self.step_s)
-            cv.state = new
-            if cv.vehicle_id not in self.bridge.controlled:
-                continue
-            if new[1] + cv.vehicle.length_m / 2 >= self.bridge.frame.road_length_m:
-                self.bridge.remove(cv.vehicle_id)
-            else:
-                self.bridge.place(cv.vehicle_id, new)
+        new = vehicle_step(cv.state, cv.inputs, cv.vehicle, self.step_s)
+        cv.accel_mps2 = float((new[3] - cv.state[3]) / self.step_s)
+        cv.state = new
+        if cv.vehicle_id not in self.bridge.controlled:
+            return
+        if new[1] + cv.vehicle.length_m / 2 >= self.bridge.frame.road_length_m:
+            self.bridge.remove(cv.vehicle_id)
+        else:
+            self.bridge.place(cv.vehicle_id, new)
 
     def in_sumo(self, cv: ControlledVehicle) -> bool:
         """Whether SUMO still holds this vehicle (it leaves at the end of the road)."""

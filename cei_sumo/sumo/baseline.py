@@ -245,11 +245,9 @@ class BaselinePair(PairController):
 
     def insert(self) -> None:
         """Add the model-driven vehicles (the SUMO-driven ones are in the route file)."""
-        colours = {self.merging.vehicle_id: (255, 140, 0, 255), self.through.vehicle_id: (30, 110, 255, 255)}
         for cv in self.vehicles:
             if not self.is_sumo_driven(cv):
-                self.bridge.add_controlled(cv.vehicle_id, cv.state, cv.vehicle, type_id=f"cei_{cv.vehicle_id}",
-                                           color=colours[cv.vehicle_id])
+                self._insert_vehicle(cv)
 
     def sync(self, seen: dict) -> None:
         """Copy the states SUMO reported (``seen``: vehicle id -> VehicleState) into the pair.
@@ -273,22 +271,8 @@ class BaselinePair(PairController):
     def advance(self) -> None:
         """Integrate and place the model-driven vehicles; SUMO moves the others."""
         for cv in self.vehicles:
-            if self.is_sumo_driven(cv):
-                continue
-            self._advance_model_vehicle(cv)
-
-    def _advance_model_vehicle(self, cv: ControlledVehicle) -> None:
-        from ..model.vehicle import step as vehicle_step
-
-        new = vehicle_step(cv.state, cv.inputs, cv.vehicle, self.step_s)
-        cv.accel_mps2 = float((new[3] - cv.state[3]) / self.step_s)
-        cv.state = new
-        if cv.vehicle_id not in self.bridge.controlled:
-            return
-        if new[1] + cv.vehicle.length_m / 2 >= self.bridge.frame.road_length_m:
-            self.bridge.remove(cv.vehicle_id)
-        else:
-            self.bridge.place(cv.vehicle_id, new)
+            if not self.is_sumo_driven(cv):
+                self._advance_vehicle(cv)
 
     def in_sumo(self, cv: ControlledVehicle) -> bool:
         if self.is_sumo_driven(cv):
