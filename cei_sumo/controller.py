@@ -22,11 +22,11 @@ from .model.vehicle import step as vehicle_step
 from .sumo.bridge import SumoBridge
 
 
-@dataclass
 PAIR_COLOURS = {True: (255, 140, 0, 255), False: (30, 110, 255, 255)}
 """sumo-gui colours: merging vehicle orange, through vehicle blue (as in the paper's figures)."""
 
 
+@dataclass
 class ControlledVehicle:
     """One vehicle of the pair: its driver, its model state and its last inputs."""
 
