@@ -44,7 +44,6 @@ from .sumo.network import MergeFrame, default_network, read_merge_network
 
 CONTROLLERS = ("cei", "keep-lane", *baseline.LANE_CHANGE_MODELS)
 ROLES = ("merge", "through")
-SUMO_POSITION_TOLERANCE_M = 0.01
 
 
 @dataclass(frozen=True)

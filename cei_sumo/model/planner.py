@@ -196,7 +196,6 @@ class Planner:
         self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist)
         self._g_sym = ca.vertcat(ca.vec(g_dyn), ca.vec(g_risk.T))
         self.n_w = self._w_sym.numel()
-        self.n_g_dyn = 4 * N
         # State bounds keep IPOPT's steps on a plausible road (the risks are the model's
         # constraints; these only cut off regions where their sigmoids are flat): lateral
         # within one lane width beyond the road, heading within STATE_HEADING_BOUND_RAD of
