@@ -118,8 +118,11 @@ class CostWeights:
     input block [rad^-2]; scaled to the block length ``h`` by the planner."""
     merge_incentive: float = 1.0
     """``lambda_4``, on the leave-the-merge-lane sigmoid (merging vehicle only)."""
-    accel_brake_overlap: float = 1.0e-3
-    """Tiny penalty on ``u_a * u_d`` so that throttle and brake are never used at once."""
+    accel_brake_overlap: float = 0.1
+    """Small penalty on ``u_a * u_d`` so that using throttle and brake at once is never optimal
+    (even at 0.1, solutions stopped at acceptable iterates had both > 0.05 on 34 % of steps, so
+    the planner also nets the pedals of every
+    solution, see ``planner.net_pedals``)."""
 
 
 @dataclass(frozen=True)
@@ -135,9 +138,10 @@ class PlannerParams:
     """Risk constraint of a normal replan, as a fraction of ``rho``."""
     retry_fraction: float = 0.95
     """Looser constraint used on the step after an emergency plan, fraction of ``rho``."""
-    max_iter: int = 100
-    """IPOPT iteration cap per solve (never a wall-time cap: determinism)."""
-    retry_max_iter: int = 20
+    max_iter: int = 30
+    """IPOPT iteration cap per solve (never a wall-time cap: determinism). Probes: solves
+    that converge do so in 6-14 iterations (32 of 35); the rest ran to any cap."""
+    retry_max_iter: int = 8
     """Iteration cap of the retry solve on the step after an emergency plan: in a conflict
     with no feasible way out the paper's rule retries every step, so each retry must be
     cheap (SPEC section 6, the failure spiral)."""
@@ -147,6 +151,10 @@ class PlannerParams:
     multi_start: bool = True
     """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses
     when the warm-started solve is not accepted (one guess per tactical side)."""
+    best_of_guesses: bool = False
+    """Solve every initial guess and keep the lowest-cost acceptable plan (slower), instead of
+    the first converged acceptable one in the order: continued plan, then the tactical
+    guesses from the least to the most risky roll-out."""
     retry_delay_s: float = 0.0
     """Minimum time between two failed replans (0 = off, the paper's rule)."""
 

@@ -163,17 +163,21 @@ class CEIDriver:
             yield planner.pack(self.plan_states, self.plan_inputs), lam, "continued"
             if not self.params.planner.multi_start or self.emergency_last:
                 return
-        for label, states, inputs in self._tactical_guesses(own, belief):
+        guesses = list(self._tactical_guesses(own, belief))
+        if not self.params.planner.best_of_guesses:
+            # most promising first: the manoeuvre whose own roll-out is least risky
+            guesses.sort(key=lambda g: max(self.evaluate(g[1][1:], belief)))
+        for label, states, inputs in guesses:
             yield planner.pack(states, inputs), None, label
 
     def _replan(self, own: np.ndarray, belief: Belief) -> tuple[str, int]:
         """Solve for a new plan; fall back to the emergency plan. Returns (status, iterations).
 
         A solution is acceptable when the evaluator finds every risk part ``<= rho`` on the
-        plan as it will be executed. The first converged acceptable solution of the
-        continued plan is taken at once (the cheap, common case); otherwise all guesses are
-        solved and the acceptable one with the lowest cost wins, converged ones before
-        unconverged ones.
+        plan as it will be executed. By default the first converged acceptable solution is
+        taken (guesses in the order of :meth:`_guesses`); with ``best_of_guesses`` all guesses
+        are solved and the lowest-cost acceptable one wins. Either way an acceptable but
+        unconverged solution is the fallback before the emergency plan.
         """
         pp = self.params.planner
         rho = self.params.rho
@@ -201,7 +205,7 @@ class CEIDriver:
             rank = (not converged, sol.cost)
             if best is None or rank < best[0]:
                 best = (rank, sol, states, label)
-            if converged and label == "continued":
+            if converged and (label == "continued" or not pp.best_of_guesses):
                 break
         if best is None:
             self._emergency(own, belief)

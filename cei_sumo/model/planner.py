@@ -69,6 +69,21 @@ class PlanSolution:
     lam_g: np.ndarray
 
 
+def net_pedals(inputs: np.ndarray, vehicle) -> np.ndarray:
+    """The same net acceleration with one pedal: ``(u_a, u_d)`` -> throttle *or* brake.
+
+    ``v' = a_max u_a - d_max u_d`` depends on the net value only, so this changes nothing in
+    the dynamics or the risks; it removes the small simultaneous throttle and brake that an
+    interior-point solution stopped at an acceptable iterate leaves (both pedals ~1e-2 away
+    from their bound of 0).
+    """
+    out = inputs.copy()
+    accel = vehicle.max_accel_mps2 * inputs[:, 0] - vehicle.max_decel_mps2 * inputs[:, 1]
+    out[:, 0] = np.where(accel > 0, accel / vehicle.max_accel_mps2, 0.0)
+    out[:, 1] = np.where(accel < 0, -accel / vehicle.max_decel_mps2, 0.0)
+    return out
+
+
 class IterationCap(ca.Callback):
     """IPOPT iteration callback that stops a solve after ``limit`` iterations.
 
@@ -203,7 +218,11 @@ class Planner:
         lw = track.lane_width_m
         hb = STATE_HEADING_BOUND_RAD
         lo_state = [-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0]
-        hi_state = [2.5 * lw, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps]
+        # A through-lane driver keeps its centre in the through lane: in the paper its vehicle
+        # "did not attempt to drive into the merge lane", but with the merge lane's low
+        # boundary risk the optimiser otherwise used it to dodge a slower merged vehicle.
+        x_max = 2.5 * lw if p.is_merging else lw / 2
+        hi_state = [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps]
         lbw = np.concatenate([np.tile([0.0, 0.0, -1.0], M), np.tile(lo_state, N)])
         ubw = np.concatenate([np.tile([1.0, 1.0, 1.0], M), np.tile(hi_state, N)])
         self._lbw, self._ubw = lbw, ubw
@@ -285,7 +304,7 @@ class Planner:
         states, inputs = self.unpack(w, x0)
         return PlanSolution(
             states=states,
-            inputs=np.clip(inputs, [0.0, 0.0, -1.0], [1.0, 1.0, 1.0]),
+            inputs=net_pedals(np.clip(inputs, [0.0, 0.0, -1.0], [1.0, 1.0, 1.0]), self.params.vehicle),
             status=str(stats.get("return_status", "unknown")),
             iterations=int(stats.get("iter_count", -1)),
             wall_s=wall,
