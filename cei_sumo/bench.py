@@ -30,6 +30,7 @@ def bench_planner(args: argparse.Namespace) -> int:
     from .model.belief import believe
     from .model.driver import CEIDriver
     from .model.planner import Planner
+    from .model.vehicle import step as vehicle_step
     from .params import DriverParams
     from .simulation import RunConfig, run
 
@@ -73,10 +74,8 @@ def bench_planner(args: argparse.Namespace) -> int:
         u = driver.step(state, other, 0.0)
         if not driver.trace()["replanned"]:
             steps.append(time.perf_counter() - t1)
-        from .model.vehicle import step as vstep
-
-        state = vstep(state, u, driver.params.vehicle)
-        other = vstep(other, np.zeros(3), driver.params.vehicle)
+        state = vehicle_step(state, u, driver.params.vehicle)
+        other = vehicle_step(other, np.zeros(3), driver.params.vehicle)
     if steps:
         print(f"driver step without replan (observe, believe, continue, evaluate): "
               f"median {np.median(steps) * 1e6:.0f} us over {len(steps)} steps")

@@ -13,7 +13,7 @@ The satisficing loop of the paper's section II-A and SPEC section 6, one call of
    executed (its inputs rolled out at 50 Hz by the simulator's own step), finds every part
    ``<= rho`` — whatever the solver's status said. Guesses are tried in order: the continued
    plan warm-started with the previous multipliers, then (``multi_start``) one pure-pursuit
-   lane-change/keep-lane roll-out per tactical side (full accel, moderate brake, hold);
+   manoeuvre per tactical side (``ahead``, ``behind``, ``follow``), least risky first;
 5. if nothing is accepted, the **emergency plan**: the best of four pure-pursuit roll-outs
    {full accel, full brake} x {through lane, merge lane} by ``max(R_col, R_bound, R_cross)``;
 6. **act**: apply the plan's first input (open loop).
@@ -157,9 +157,7 @@ class CEIDriver:
         if self.plan_states is not None:
             lam = None
             if self._last_solution is not None and self._steps_since_solve < planner.n_points:
-                lam_g, lam_x = planner.shift_multipliers(self._last_solution.lam_g, self._last_solution.lam_x,
-                                                         self._steps_since_solve)
-                lam = (lam_x, lam_g)
+                lam = planner.shift_multipliers(self._last_solution, self._steps_since_solve)
             yield planner.pack(self.plan_states, self.plan_inputs), lam, "continued"
             if not self.params.planner.multi_start or self.emergency_last:
                 return
@@ -183,7 +181,7 @@ class CEIDriver:
         rho = self.params.rho
         bound = (pp.retry_fraction if self.emergency_last else pp.constraint_fraction) * rho
         p = self.planner.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, bound, self.phi_hist)
-        status, iterations = "none", 0
+        iterations = 0
         self.replans += 1
         cap = pp.retry_max_iter if self.emergency_last else pp.max_iter
         best = None
@@ -209,7 +207,7 @@ class CEIDriver:
                 break
         if best is None:
             self._emergency(own, belief)
-            return status if status != "none" else sol.status, iterations
+            return sol.status, iterations  # the last solve's status
         _, sol, states, label = best
         self.plan_states, self.plan_inputs = states, sol.inputs
         self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])

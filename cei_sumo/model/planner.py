@@ -257,28 +257,27 @@ class Planner:
     def parameters(self, x0, mu, sigma, gamma, bound, phi_hist) -> np.ndarray:
         return np.concatenate([x0, mu, sigma, gamma[:, 0], gamma[:, 1], [bound], phi_hist])
 
-    def shift_multipliers(self, lam_g: np.ndarray, lam_x: np.ndarray, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """Multipliers of a previous solution, moved ``steps`` plan points earlier (warm start).
+    def shift_multipliers(self, solution: PlanSolution, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """A solution's multipliers ``(lam_x, lam_g)``, moved ``steps`` plan points earlier.
 
-        ``steps`` must be below the number of plan points (older solutions carry no
-        information about the current horizon: do not warm-start from them).
+        In the order :meth:`solve` takes them (warm start). ``steps`` must be below the
+        number of plan points (older solutions carry no information about the current
+        horizon: do not warm-start from them).
         """
         N, M = self.n_points, self.n_blocks
         if not 0 <= steps < N:
             raise ValueError(f"steps: expected 0 <= steps < {N}, got {steps}")
-        lg = lam_g.copy()
-        dyn = lg[: 4 * N].reshape(N, 4)
-        risk = lg[4 * N :].reshape(self.n_risk_rows, N)
+        dyn = solution.lam_g[: 4 * N].reshape(N, 4)
+        risk = solution.lam_g[4 * N :].reshape(self.n_risk_rows, N)
         dyn = np.vstack([dyn[steps:], np.repeat(dyn[-1:], steps, axis=0)])
         risk = np.hstack([risk[:, steps:], np.repeat(risk[:, -1:], steps, axis=1)])
-        lx = lam_x.copy()
-        ux = lx[: 3 * M].reshape(M, 3)
-        xx = lx[3 * M :].reshape(N, 4)
+        ux = solution.lam_x[: 3 * M].reshape(M, 3)
+        xx = solution.lam_x[3 * M :].reshape(N, 4)
         bsteps = steps // self.block_steps
         if bsteps:
             ux = np.vstack([ux[bsteps:], np.repeat(ux[-1:], bsteps, axis=0)])
         xx = np.vstack([xx[steps:], np.repeat(xx[-1:], steps, axis=0)])
-        return np.concatenate([dyn.reshape(-1), risk.reshape(-1)]), np.concatenate([ux.reshape(-1), xx.reshape(-1)])
+        return np.concatenate([ux.reshape(-1), xx.reshape(-1)]), np.concatenate([dyn.reshape(-1), risk.reshape(-1)])
 
     # -- solving -----------------------------------------------------------------------------
 
