@@ -2,20 +2,29 @@
 
 The trace is the long table written to ``trace.parquet``: one row per step and vehicle with
 merge-frame columns ``t, vehicle, x, y, heading, speed, …``; ``vehicle`` is ``"merge"`` or
-``"through"``. All outcomes are in the merge frame, SI units.
+``"through"``. All outcomes are in the merge frame, SI units. Nothing here depends on who drove
+the vehicles (CEI, keep-lane or a SUMO model): the same trace columns give the same outcome.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
+from .model.geometry import vehicles_collide
 from .params import TrackParams, VehicleParams
 
 TTC_WINDOW_S = 2.0
 """Window after the lane crossing over which TTC is reported (paper Fig. 6), s."""
+
+THROUGH_SPEED_TOLERANCE_MPS = 0.5
+"""The through vehicle *kept its speed* (paper IV-A: "> 700" of 900 runs) when its speed never
+leaves ``v0 ± 0.5`` m/s (1.8 km/h), ``v0`` its initial speed. A CEI through driver that does not
+react to the merging vehicle drifts by about 0.1-0.2 m/s (observation noise in its own replans);
+one that yields or speeds up changes by metres per second."""
 
 
 def _pair(trace: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -42,13 +51,131 @@ def time_to_collision_s(gap_m: np.ndarray, closing_speed_mps: np.ndarray) -> np.
         return np.where(closing_speed_mps > 0, gap_m / closing_speed_mps, np.inf)
 
 
+@dataclass(frozen=True)
+class Crossing:
+    """The merging vehicle's last crossing of the lane marking ``x = lw/2`` into the through lane.
+
+    It happens between samples ``k`` and ``k + 1`` of the paired trace, at the fraction ``w`` of
+    that step; ``t_s``, ``y_merge_m`` and ``y_through_m`` are interpolated linearly to it.
+    """
+
+    k: int
+    w: float
+    t_s: float
+    y_merge_m: float
+    y_through_m: float
+
+    @property
+    def headway_m(self) -> float:
+        """``y_merge - y_through``, centre to centre (gap + length), signed: > 0 merged first, m."""
+        return self.y_merge_m - self.y_through_m
+
+
+def last_crossing(merge: pd.DataFrame, through: pd.DataFrame, track: TrackParams) -> Crossing | None:
+    """The last crossing into the through lane (SPEC section 8), or ``None`` if there is none."""
+    xm = merge["x"].to_numpy()
+    into, _ = crossings(xm, track.lane_width_m / 2.0)
+    if len(into) == 0:
+        return None
+    k = int(into[-1])
+    w = float((xm[k] - track.lane_width_m / 2.0) / (xm[k] - xm[k + 1]))
+
+    def at(frame: pd.DataFrame, col: str) -> float:
+        a, b = frame[col].iloc[k], frame[col].iloc[k + 1]
+        return float(a + w * (b - a))
+
+    return Crossing(k=k, w=w, t_s=at(merge, "t"), y_merge_m=at(merge, "y"), y_through_m=at(through, "y"))
+
+
+def _follower_ttc(merge: pd.DataFrame, through: pd.DataFrame, rows: slice, length_m: float) -> pd.DataFrame:
+    """TTC of whichever vehicle is behind on the one ahead, over ``rows`` of the paired trace."""
+    ym, yt = merge["y"].to_numpy()[rows], through["y"].to_numpy()[rows]
+    vm, vt = merge["speed"].to_numpy()[rows], through["speed"].to_numpy()[rows]
+    merge_behind = ym < yt
+    gap = np.abs(yt - ym) - length_m
+    closing = np.where(merge_behind, vm - vt, vt - vm)
+    return pd.DataFrame({"t": merge["t"].to_numpy()[rows], "gap_m": gap, "closing_speed_mps": closing,
+                         "ttc_s": time_to_collision_s(gap, closing)})
+
+
+def ttc_after_crossing(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: VehicleParams | None = None,
+                       window_s: float = TTC_WINDOW_S) -> pd.DataFrame:
+    """TTC of the merging vehicle on the through vehicle ahead after a behind-merge (paper Fig. 6).
+
+    One row per sample from the first one after the (last) crossing up to ``window_s`` later:
+    ``step_after`` (1, 2, …: samples after the crossing, the same instants for every run of one
+    step length), ``t_since_crossing_s`` (from the interpolated crossing time), ``gap_m``
+    (bumper to bumper), ``closing_speed_mps`` (``v_merge - v_through``) and ``ttc_s`` (``inf``
+    when not closing). Empty when the merging vehicle did not merge behind.
+    """
+    track = track or TrackParams()
+    vehicle = vehicle or VehicleParams()
+    m, t = _pair(trace)
+    columns = ["step_after", "t_since_crossing_s", "gap_m", "closing_speed_mps", "ttc_s"]
+    crossing = last_crossing(m, t, track) if len(m) >= 2 else None
+    if crossing is None or crossing.headway_m >= 0:
+        return pd.DataFrame(columns=columns, dtype=float)
+    after = _follower_ttc(m, t, slice(crossing.k + 1, None), vehicle.length_m)
+    after = after[after["t"] <= after["t"].iloc[0] + window_s + 1e-9].copy()
+    after["step_after"] = np.arange(1, len(after) + 1)
+    after["t_since_crossing_s"] = after["t"] - crossing.t_s
+    return after[columns].reset_index(drop=True)
+
+
+def first_collision_t_s(trace: pd.DataFrame, vehicle: VehicleParams | None = None) -> float:
+    """Time of the first sample at which the two oriented ``length x width`` rectangles overlap
+    (SPEC section 7), s; NaN if they never do."""
+    vehicle = vehicle or VehicleParams()
+    m, t = _pair(trace)
+    if len(m) == 0:
+        return math.nan
+    reach = math.hypot(vehicle.length_m, vehicle.width_m)  # centres farther apart cannot overlap
+    near = np.flatnonzero(np.hypot(m["x"].to_numpy() - t["x"].to_numpy(), m["y"].to_numpy() - t["y"].to_numpy())
+                          <= reach)
+    cols = ["x", "y", "heading"]
+    for i in near:
+        if vehicles_collide(m[cols].iloc[i].to_numpy(), t[cols].iloc[i].to_numpy(), vehicle.length_m, vehicle.width_m):
+            return float(m["t"].iloc[i])
+    return math.nan
+
+
+def through_speed_change(through_speed_mps: np.ndarray) -> dict:
+    """Whether and how much the through vehicle changed speed (paper IV-A, Fig. 3), m/s.
+
+    ``through_speed_change_mps``: ``max |v - v0|``; ``through_speed_gain_mps``: ``max(v) - v0``
+    and ``through_speed_loss_mps``: ``v0 - min(v)`` (each >= 0); ``through_kept_speed``:
+    ``max |v - v0| <= THROUGH_SPEED_TOLERANCE_MPS``.
+    """
+    v = np.asarray(through_speed_mps, dtype=float)
+    change = float(np.max(np.abs(v - v[0])))
+    return {
+        "through_speed_change_mps": change,
+        "through_speed_gain_mps": float(max(v.max() - v[0], 0.0)),
+        "through_speed_loss_mps": float(max(v[0] - v.min(), 0.0)),
+        "through_kept_speed": bool(change <= THROUGH_SPEED_TOLERANCE_MPS),
+    }
+
+
 def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: VehicleParams | None = None) -> dict:
     """The SPEC section 8 outcome of one run.
 
-    ``merged_first``: the merging vehicle is ahead (``y_merge > y_through``) when its centre
-    crosses ``x = lw/2`` into the through lane for the last time (``None`` if it never does).
-    ``headway_at_crossing_m``: ``y_merge - y_through`` (centre to centre, signed) at that
-    moment, linearly interpolated between the two samples around the crossing.
+    - ``merged``: the merging vehicle's centre crossed ``x = lw/2`` into the through lane;
+      ``merged_first``: it was ahead (``y_merge > y_through``) at its **last** such crossing
+      (``None`` if it never crosses); ``headway_at_crossing_m``: ``y_merge - y_through`` (centre
+      to centre, signed) then, interpolated between the two samples around the crossing (Fig. 5);
+      ``y_at_crossing_m``, ``t_at_crossing_s``: where along the road and when;
+      ``merged_before_end``: ``y_at_crossing_m < l_ml``.
+    - ``lane_change_aborts``: crossings back into the merge lane (paper: 2 of 900 runs).
+    - ``ttc_at_crossing_s``, ``ttc_min_after_crossing_s``: a behind-merge's TTC (merging on
+      through vehicle, :func:`ttc_after_crossing`) at the first sample after the crossing and its
+      minimum over :data:`TTC_WINDOW_S` (Fig. 6); ``closing_after_crossing``: whether the gap
+      closed at some sample of that window (if not, the TTCs are infinite, which the JSON row
+      stores as null); ``ttc_min_s``: the minimum TTC of whichever vehicle is behind on the
+      other, from the crossing to the end of the run, either order (NaN if never closing).
+    - ``collision_t_s``: the first sample with overlapping rectangles (NaN: none; the run's
+      ``collision`` is the simulation's own check of the same thing).
+    - :func:`through_speed_change`; ``through_min_speed_mps``, ``through_max_lateral_dev_m``,
+      ``merge_min_speed_mps``.
     """
     track = track or TrackParams()
     vehicle = vehicle or VehicleParams()
@@ -63,43 +190,36 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
         "lane_change_aborts": 0,
         "ttc_at_crossing_s": math.nan,
         "ttc_min_after_crossing_s": math.nan,
+        "closing_after_crossing": None,
+        "ttc_min_s": math.nan,
+        "collision_t_s": first_collision_t_s(trace, vehicle),
     }
     if len(m) < 2:
         return out
-    boundary = track.lane_width_m / 2.0
-    xm = m["x"].to_numpy()
-    into, back = crossings(xm, boundary)
+    _, back = crossings(m["x"].to_numpy(), track.lane_width_m / 2.0)
     out["lane_change_aborts"] = int(len(back))
-    through_speed = t["speed"].to_numpy()
-    out["through_speed_change_mps"] = float(np.max(np.abs(through_speed - through_speed[0])))
-    out["through_min_speed_mps"] = float(through_speed.min())
+    out.update(through_speed_change(t["speed"].to_numpy()))
+    out["through_min_speed_mps"] = float(t["speed"].min())
     out["through_max_lateral_dev_m"] = float(np.max(np.abs(t["x"].to_numpy())))
     out["merge_min_speed_mps"] = float(m["speed"].min())
-    if len(into) == 0:
+    crossing = last_crossing(m, t, track)
+    if crossing is None:
         return out
-    k = int(into[-1])
-    w = (xm[k] - boundary) / (xm[k] - xm[k + 1])  # fraction of the step at which x = lw/2
-
-    def at(frame: pd.DataFrame, col: str) -> float:
-        a, b = frame[col].iloc[k], frame[col].iloc[k + 1]
-        return float(a + w * (b - a))
-
-    headway = at(m, "y") - at(t, "y")
     out.update(
         merged=True,
-        merged_first=bool(headway > 0),
-        headway_at_crossing_m=headway,
-        y_at_crossing_m=at(m, "y"),
-        t_at_crossing_s=at(m, "t"),
-        merged_before_end=bool(at(m, "y") < track.merge_lane_length_m),
+        merged_first=bool(crossing.headway_m > 0),
+        headway_at_crossing_m=crossing.headway_m,
+        y_at_crossing_m=crossing.y_merge_m,
+        t_at_crossing_s=crossing.t_s,
+        merged_before_end=bool(crossing.y_merge_m < track.merge_lane_length_m),
     )
-    if headway < 0:  # behind-merge: TTC of the merging vehicle on the through vehicle ahead
-        after = slice(k + 1, None)
-        tt = m["t"].to_numpy()[after]
-        window = tt <= tt[0] + TTC_WINDOW_S
-        gap = (t["y"].to_numpy()[after] - m["y"].to_numpy()[after] - vehicle.length_m)[window]
-        closing = (m["speed"].to_numpy()[after] - t["speed"].to_numpy()[after])[window]
-        ttc = time_to_collision_s(gap, closing)
-        out["ttc_at_crossing_s"] = float(ttc[0])
-        out["ttc_min_after_crossing_s"] = float(ttc.min())
+    after = _follower_ttc(m, t, slice(crossing.k + 1, None), vehicle.length_m)
+    if len(after):
+        ttc_min = float(after["ttc_s"].min())
+        out["ttc_min_s"] = ttc_min if math.isfinite(ttc_min) else math.nan
+    if crossing.headway_m < 0:
+        window = ttc_after_crossing(trace, track, vehicle)
+        out["ttc_at_crossing_s"] = float(window["ttc_s"].iloc[0])
+        out["ttc_min_after_crossing_s"] = float(window["ttc_s"].min())
+        out["closing_after_crossing"] = bool((window["closing_speed_mps"] > 0).any())
     return out
