@@ -1,4 +1,4 @@
-"""Command line: ``cei-sumo run | batch | net build``.
+"""Command line: ``cei-sumo run | batch | report | net build``.
 
 Bad input (a value out of range, a missing or malformed file, a network without a merge
 lane) prints one line naming what is wrong and exits with code 2; ``--debug`` shows the
@@ -75,6 +75,23 @@ def _batch(args: argparse.Namespace) -> int:
     return batch_main(args)
 
 
+def _report(args: argparse.Namespace) -> int:
+    for folder in args.results:
+        if not Path(folder).is_dir():
+            raise InputError(f"{folder}: no such results folder" if not Path(folder).exists()
+                             else f"{folder}: not a folder (expected a cei-sumo batch results folder)")
+    if len(args.results) > 1 and args.out is None:
+        raise InputError("--out: required with more than one results folder")
+    try:
+        import matplotlib  # noqa: F401
+        import statsmodels  # noqa: F401
+    except ImportError as exc:
+        raise InputError(f"cei-sumo report needs the [analysis] extra (pip install -e \".[analysis]\"): {exc}") from exc
+    from .report.build import main as report_main
+
+    return report_main(args.results, args.out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cei-sumo", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -113,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--limit", type=int, default=None, help="run only the first N runs of the expansion")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_batch)
+
+    rep = sub.add_parser("report", help="figures, regressions and the paper's numbers from batch results")
+    rep.add_argument("results", nargs="+", help="batch results folder(s) with summary.parquet; several are "
+                                               "compared side by side, grouped by controller pair")
+    rep.add_argument("--out", default=None, help="report folder (default: RESULTS/report; required for several)")
+    rep.set_defaults(func=_report)
     return parser
 
 

@@ -1,0 +1,175 @@
+"""Write the whole report of one or more batch results folders into one folder.
+
+``OUT/report.md`` (the paper's numbers next to ours, per-model tables, the figures embedded),
+``OUT/report.json`` (every number, per model group), ``OUT/fig3_traces*.png``,
+``OUT/fig4_velocity*.png`` (per model group), ``OUT/fig5_headway.png``, ``OUT/fig6_ttc.png``,
+``OUT/fig7_merging_first.png`` (groups side by side).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..metrics import TTC_WINDOW_S, ttc_after_crossing
+from ..params import TrackParams
+from . import figures
+from .data import Results, ReportInputError, load_results, pooled_grid_keys
+from .markdown import PAPER_HEADWAY_M, comparison_tables, paper_table
+from .numbers import group_numbers, merging_first_table
+
+PLOT_EVERY = 5
+"""Plot every 5th sample of a trace (10 Hz at the paper's 50 Hz)."""
+
+
+@dataclass
+class Report:
+    """What :func:`build_report` wrote: the folder, ``report.md``, the figures, the numbers."""
+
+    out: Path
+    markdown: Path
+    figures: list[Path]
+    numbers: dict
+
+
+def _slug(group: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", group).strip("-").lower()
+
+
+def _traces(results: Results) -> tuple[dict[str, list], pd.DataFrame, int]:
+    """Plot traces per group (keyed also by condition) and the TTC series of behind-merges."""
+    per_group: dict[str, list] = {}
+    ttc_parts = []
+    missing = 0
+    for _, row in results.ok.iterrows():
+        trace = results.trace(row)
+        if trace is None:
+            missing += 1
+            continue
+        small = trace[trace.groupby("vehicle").cumcount() % PLOT_EVERY == 0]
+        per_group.setdefault(row["group"], []).append(((row["gap_m"], row["dv_kmh"]), small))
+        if bool(row["merged"]) and not pd.isna(row["merged_first"]) and not bool(row["merged_first"]):
+            series = ttc_after_crossing(trace)
+            if len(series):
+                ttc_parts.append(series.assign(run_id=row["run_id"], group=row["group"], gap_m=row["gap_m"],
+                                               dv_kmh=row["dv_kmh"]))
+    ttc = pd.concat(ttc_parts, ignore_index=True) if ttc_parts else pd.DataFrame(
+        columns=["step_after", "t_since_crossing_s", "ttc_s", "run_id", "group", "gap_m", "dv_kmh"])
+    return per_group, ttc, missing
+
+
+def _json_safe(value):
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return None if not math.isfinite(value) else float(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    return value
+
+
+def build_report(folders: list[str | Path], out: str | Path | None = None) -> Report:
+    """Read ``folders`` (batch results), write the report into ``out`` (default
+    ``FOLDER/report`` of the first folder) and return what was written."""
+    results = load_results(folders)
+    out = Path(out) if out is not None else results.folders[0] / "report"
+    if out.exists() and not out.is_dir():
+        raise ReportInputError(f"--out {out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    groups = results.groups
+    gaps, dvs = results.conditions()
+    merge_end = TrackParams().merge_lane_length_m
+    numbers = {g: group_numbers(results.runs[results.runs["group"] == g]) for g in groups}
+    first = merging_first_table(results.runs)
+    per_group, ttc, missing = _traces(results)
+
+    written: dict[str, Path] = {}
+    for g in groups:
+        suffix = "" if len(groups) == 1 else f"_{_slug(g)}"
+        traces = per_group.get(g, [])
+        written[f"fig3 {g}"] = figures.fig3_traces([t for _, t in traces], f"Fig. 3 — {g}", merge_end,
+                                                   out / f"fig3_traces{suffix}.png")
+        by_cell: dict = {}
+        for cell, t in traces:
+            by_cell.setdefault(cell, []).append(t)
+        written[f"fig4 {g}"] = figures.fig4_velocity_per_condition(by_cell, gaps, dvs, f"Fig. 4 — {g}", merge_end,
+                                                                   out / f"fig4_velocity{suffix}.png")
+    written["fig5"] = figures.fig5_headway(results.ok, groups, tuple(PAPER_HEADWAY_M.values()),
+                                           out / "fig5_headway.png")
+    written["fig6"] = figures.fig6_ttc(ttc, groups, gaps, dvs, out / "fig6_ttc.png")
+    written["fig7"] = figures.fig7_merging_first(first, groups, out / "fig7_merging_first.png")
+
+    md = _markdown(results, numbers, first, written, missing, out)
+    (out / "report.md").write_text(md)
+    (out / "report.json").write_text(json.dumps(_json_safe({
+        "folders": [str(f) for f in results.folders], "groups": numbers,
+        "merging_first_per_condition": first.to_dict(orient="records")}), indent=1) + "\n")
+    return Report(out=out, markdown=out / "report.md", figures=list(written.values()), numbers=numbers)
+
+
+def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dict[str, Path], missing: int,
+              out: Path) -> str:
+    groups = results.groups
+    runs = results.runs
+    lines = ["# CEI merging: report", "",
+             "Results: " + ", ".join(f"`{f}`" for f in results.folders) + f" — {len(runs)} runs, "
+             f"{int((runs['status'] != 'ok').sum())} failed (excluded), model groups (merge controller / "
+             f"through controller): " + ", ".join(f"`{g}`" for g in groups) + "."]
+    pooled = pooled_grid_keys(results)
+    if pooled:
+        lines.append(f"Pooled within each condition over the grid keys {', '.join(pooled)}.")
+    if missing:
+        lines.append(f"{missing} ok run(s) have no readable trace: left out of Figs. 3, 4 and 6.")
+    lines += ["", "## The paper's numbers and ours", "",
+              "Paper: Siebinga et al., IV 2025, section IV (SPEC §8). Logistic regressions of `merged_first` on "
+              "the runs that merged (statsmodels Logit with intercept). **Predictor coding:** initial gap "
+              "`gap_m` in m, speed difference `dv_kmh` in km/h (merging vehicle slower by), risk thresholds "
+              "`rho_merge`, `rho_through` raw; the paper does not say how it coded them, so compare signs, "
+              "significance and ratios (×10 gives the slope per 10 m / 10 km/h, one condition step). A "
+              "difference counts as *agrees* when the sign and the significance at p < 0.05 match, a mean when "
+              "the paper's lies in our 95 % interval, a count when the paper's proportion lies in our 95 % "
+              "Wilson interval. Counts are out of the ok runs.", ""]
+    lines += paper_table(numbers)
+    lines += ["", "Ratios of the kinematic slopes b_gap / b_dv: paper 0.42 / −0.58 = −0.72; humans 0.27 / −1.27 "
+              "= −0.21; ours " + ", ".join(f"{g}: {_ratio(numbers[g])}" for g in groups) + ".", ""]
+    lines += ["## Per model" if len(groups) > 1 else "## Outcomes", ""]
+    lines += comparison_tables(numbers, first)
+    lines += ["", f"TTC: bumper-to-bumper gap over closing speed; infinite (left out of means) while the gap "
+              f"opens; 'behind-merges closing' counts those whose gap closes at some instant of the "
+              f"{TTC_WINDOW_S:g} s after the crossing. The through vehicle keeps its speed when it never leaves "
+              f"its initial speed ± the tolerance.", "", "## Figures", ""]
+    captions = {
+        "fig3": "Fig. 3: lateral position and speed of both vehicles (orange merging, blue through) along the road, "
+                "every ok run; grey: the end of the merge lane.",
+        "fig4": "Fig. 4: speed along the road per condition (rows: initial gap, columns: dv).",
+        "fig5": "Fig. 5: headway at the lane crossing by who went first; solid lines our means, dotted the paper's.",
+        "fig6": "Fig. 6: TTC over the 2 s after behind-merges, mean and 95 % interval over the closing runs.",
+        "fig7": "Fig. 7: proportion of runs with the merging vehicle first, 95 % Wilson intervals.",
+    }
+    for key, path in written.items():
+        lines += [f"![{key}]({path.relative_to(out)})", "", captions[key.split()[0]] +
+                  (f" Model: `{key.split(' ', 1)[1]}`." if " " in key else ""), ""]
+    return "\n".join(lines) + "\n"
+
+
+def _ratio(d: dict) -> str:
+    fit = d["logit"]["kinematic"]
+    if fit["problem"]:
+        return "n/a"
+    c = fit["coefficients"]
+    return f"{c['gap_m']['b']:+.3f} / {c['dv_kmh']['b']:+.3f} = {c['gap_m']['b'] / c['dv_kmh']['b']:+.2f}"
+
+
+def main(folders: list[str], out: str | None) -> int:
+    """The ``cei-sumo report`` command: build, then print where it went."""
+    report = build_report(folders, out)
+    print(f"wrote {report.markdown} and {len(report.figures)} figures in {report.out}")
+    return 0

@@ -1,0 +1,144 @@
+"""Read batch results folders for the report: summary rows, model groups, traces.
+
+A results folder is what ``cei-sumo batch`` writes (:class:`cei_sumo.batch.ResultStore`):
+``summary.parquet`` (one row per run, done or failed) and ``runs/<run_id>.parquet`` (traces).
+Several folders can be read together. Runs are grouped by their **model**, the pair
+``(merge_controller, through_controller)`` (e.g. ``cei / cei``, ``sumo:LC2013 / sumo:LC2013``);
+the same pair in two folders is kept apart by the folder name. With one group the report is the
+paper's; with several it compares them side by side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..metrics import THROUGH_SPEED_TOLERANCE_MPS
+
+REQUIRED_COLUMNS = ("run_id", "status", "gap_m", "dv_kmh", "merged", "merged_first", "headway_at_crossing_m")
+"""Columns the report cannot do without (every summary written by ``cei-sumo batch`` has them)."""
+
+TRACE_COLUMNS = ["t", "vehicle", "x", "y", "speed"]
+
+
+class ReportInputError(ValueError):
+    """A results folder the report cannot read: one line naming the path (exit code 2)."""
+
+
+@dataclass
+class Results:
+    """The runs of one or more results folders.
+
+    ``runs``: the summary rows of all folders with the added columns ``group`` (model label),
+    ``folder`` (results folder) and ``condition`` (``"gap 30 m, dv 30 km/h"``); outcome columns
+    that an older summary lacks are derived where possible (``through_kept_speed`` from
+    ``through_speed_change_mps``) or NaN.
+    """
+
+    runs: pd.DataFrame
+    folders: list[Path]
+
+    @property
+    def groups(self) -> list[str]:
+        """Model labels in order of first appearance."""
+        return list(dict.fromkeys(self.runs["group"]))
+
+    @property
+    def ok(self) -> pd.DataFrame:
+        """The runs that finished (``status == "ok"``)."""
+        return self.runs[self.runs["status"] == "ok"]
+
+    def conditions(self) -> tuple[list[float], list[float]]:
+        """The initial gaps (m) and speed differences (km/h) present, sorted."""
+        return sorted(self.runs["gap_m"].dropna().unique()), sorted(self.runs["dv_kmh"].dropna().unique())
+
+    def trace(self, row: pd.Series) -> pd.DataFrame | None:
+        """The run's trace (``t, vehicle, x, y, speed``), or None if it is missing or unreadable."""
+        path = Path(row["folder"]) / "runs" / f"{row['run_id']}.parquet"
+        try:
+            return pd.read_parquet(path, columns=TRACE_COLUMNS)
+        except (OSError, ValueError, KeyError):
+            return None
+
+
+def _read_summary(folder: Path) -> pd.DataFrame:
+    if not folder.exists():
+        raise ReportInputError(f"{folder}: no such folder")
+    if not folder.is_dir():
+        raise ReportInputError(f"{folder}: not a folder (expected a cei-sumo batch results folder)")
+    path = folder / "summary.parquet"
+    if not path.is_file():
+        raise ReportInputError(f"{folder}: no summary.parquet (not a cei-sumo batch results folder?)")
+    try:
+        summary = pd.read_parquet(path)
+    except Exception as exc:  # pyarrow raises its own types for a damaged file
+        raise ReportInputError(f"{path}: unreadable ({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
+    missing = [c for c in REQUIRED_COLUMNS if c not in summary.columns]
+    if len(summary) and missing:
+        raise ReportInputError(f"{path}: missing column {missing[0]!r} (written by another version?)")
+    return summary
+
+
+def _boolean(values: pd.Series) -> pd.Series:
+    """A nullable boolean column from bools/None/NaN (JSON rows give object or boolean dtypes)."""
+    return pd.array([None if pd.isna(v) else bool(v) for v in values], dtype="boolean")
+
+
+def _complete(runs: pd.DataFrame) -> pd.DataFrame:
+    """Types and the derived columns of :class:`Results`."""
+    runs = runs.copy()
+    for col in ("merge_controller", "through_controller"):
+        if col not in runs:
+            runs[col] = "unknown"
+        runs[col] = runs[col].fillna("unknown").astype(str)
+    for col in ("merged", "merged_first", "collision", "through_kept_speed", "closing_after_crossing"):
+        if col in runs:
+            runs[col] = _boolean(runs[col])
+    if "through_kept_speed" not in runs and "through_speed_change_mps" in runs:
+        change = runs["through_speed_change_mps"]
+        runs["through_kept_speed"] = pd.array([None if pd.isna(c) else bool(c <= THROUGH_SPEED_TOLERANCE_MPS)
+                                               for c in pd.to_numeric(change, errors="coerce")], dtype="boolean")
+    for col in ("y_at_crossing_m", "t_at_crossing_s", "ttc_at_crossing_s", "ttc_min_after_crossing_s", "ttc_min_s",
+                "through_speed_change_mps", "through_speed_gain_mps", "through_speed_loss_mps",
+                "lane_change_aborts", "rho_merge", "rho_through", "headway_at_crossing_m"):
+        runs[col] = pd.to_numeric(runs[col], errors="coerce").astype(float) if col in runs else np.nan
+    for col in ("collision", "through_kept_speed", "closing_after_crossing"):
+        if col not in runs:
+            runs[col] = pd.array([None] * len(runs), dtype="boolean")
+    runs["status"] = runs["status"].fillna("failed").astype(str)
+    ok = runs["status"] == "ok"
+    runs["merged"] = runs["merged"].fillna(False) & ok
+    runs.loc[~runs["merged"], "merged_first"] = pd.NA
+    return runs
+
+
+def load_results(folders: list[str | Path]) -> Results:
+    """Read and group the summaries of ``folders`` (:class:`Results`); raises
+    :class:`ReportInputError` for a folder that is not a readable batch results folder."""
+    if not folders:
+        raise ReportInputError("no results folder given")
+    paths = [Path(f) for f in folders]
+    frames = []
+    for path in paths:
+        summary = _read_summary(path)
+        if len(summary):
+            summary["folder"] = str(path)
+            frames.append(_complete(summary))
+    runs = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if runs.empty:
+        raise ReportInputError(f"{paths[0] / 'summary.parquet'}: holds no runs")
+    pair = runs["merge_controller"] + " / " + runs["through_controller"]
+    folders_per_pair = runs.groupby(pair)["folder"].nunique()
+    runs["group"] = [f"{p} [{Path(f).name}]" if folders_per_pair[p] > 1 else p for p, f in zip(pair, runs["folder"])]
+    runs["condition"] = [f"gap {g:g} m, dv {d:g} km/h" for g, d in zip(runs["gap_m"], runs["dv_kmh"])]
+    return Results(runs=runs.reset_index(drop=True), folders=paths)
+
+
+def pooled_grid_keys(results: Results) -> list[str]:
+    """Grid keys other than gap and dv (and the controllers): the report pools over them."""
+    own = {"grid.through.gap_m", "grid.merge.dv_kmh", "grid.merge.controller", "grid.through.controller"}
+    return [c[len("grid."):] for c in results.runs.columns
+            if c.startswith("grid.") and c not in own and results.runs[c].nunique(dropna=True) > 1]

@@ -1,0 +1,201 @@
+"""``cei-sumo report`` (cei_sumo.report): figures, regressions and the paper's numbers.
+
+One tiny real batch (4 keep-lane runs: merged ahead, merged behind, a collision before any
+crossing) and one SUMO-baseline batch (2 LC2013 runs) are run once per module; other inputs are
+constructed summaries (no traces) with a known answer. Numbers in ``report.md`` and
+``report.json`` are checked against pandas / statsmodels computed here.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cei_sumo.batch import run_batch
+from cei_sumo.report import ReportInputError, build_report
+from cei_sumo.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parents[1]
+FIGURES = ["fig3_traces.png", "fig4_velocity.png", "fig5_headway.png", "fig6_ttc.png", "fig7_merging_first.png"]
+
+KEEP_LANE = """
+name = "report-test"
+seed = 5
+repetitions = 1
+max_time_s = 20.0
+[grid]
+"through.gap_m" = [20, 40]
+"merge.dv_kmh" = [0, 40]
+[merge]
+controller = "keep-lane"
+lane_change_at_y_m = 220
+rho = { distribution = "normal", mean = 0.625, sd = 0.01 }
+[through]
+controller = "keep-lane"
+"""
+
+LC2013 = """
+name = "report-lc2013"
+seed = 5
+repetitions = 1
+[grid]
+"through.gap_m" = [20, 40]
+[merge]
+controller = "sumo:LC2013"
+[through]
+controller = "sumo:LC2013"
+"""
+
+
+def cei_sumo(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cei_sumo.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def _batch(tmp: Path, text: str) -> Path:
+    (tmp / "s.toml").write_text(text)
+    result = run_batch(load_scenario(tmp / "s.toml"), tmp / "out", workers=1, progress=False)
+    assert result.failed == 0
+    return tmp / "out"
+
+
+@pytest.fixture(scope="module")
+def keep_lane(tmp_path_factory) -> Path:
+    return _batch(tmp_path_factory.mktemp("keep_lane"), KEEP_LANE)
+
+
+@pytest.fixture(scope="module")
+def lc2013(tmp_path_factory) -> Path:
+    return _batch(tmp_path_factory.mktemp("lc2013"), LC2013)
+
+
+def constructed(folder: Path, rows: pd.DataFrame) -> Path:
+    """A results folder holding only ``summary.parquet`` (no traces)."""
+    folder.mkdir(parents=True)
+    rows.to_parquet(folder / "summary.parquet", index=False)
+    return folder
+
+
+def synthetic_summary(n_per_cell: int, seed: int, outcome) -> pd.DataFrame:
+    """CEI-like rows on the paper's 3 x 3 grid with ``merged_first = outcome(gap, dv, rho_m, rho_t, rng)``."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for gap in (20.0, 30.0, 40.0):
+        for dv in (20.0, 30.0, 40.0):
+            for r in range(n_per_cell):
+                rho_m, rho_t = rng.normal(0.625, 0.01), rng.normal(0.65, 0.01)
+                first = bool(outcome(gap, dv, rho_m, rho_t, rng))
+                rows.append({"run_id": f"g{gap:g}_d{dv:g}_r{r:03d}", "status": "ok", "gap_m": gap, "dv_kmh": dv,
+                             "rho_merge": rho_m, "rho_through": rho_t, "merge_controller": "cei",
+                             "through_controller": "cei", "merged": True, "merged_first": first,
+                             "headway_at_crossing_m": (20.0 if first else -8.0) + rng.normal(0, 2),
+                             "y_at_crossing_m": 250.0, "collision": False, "lane_change_aborts": 0,
+                             "through_speed_change_mps": 0.1})
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.sumo
+def test_report_of_a_real_batch_has_the_figures_and_the_numbers(keep_lane, tmp_path):
+    proc = cei_sumo("report", str(keep_lane), "--out", str(tmp_path / "rep"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rep = tmp_path / "rep"
+    for name in FIGURES:
+        assert (rep / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    md = (rep / "report.md").read_text()
+    for name in FIGURES:
+        assert f"]({name})" in md
+    s = pd.read_parquet(keep_lane / "summary.parquet")
+    merged = s[s["merged"].fillna(False).astype(bool)]
+    behind = merged[~merged["merged_first"].astype(bool)]
+    ahead = merged[merged["merged_first"].astype(bool)]
+    assert len(behind) == 1 and len(ahead) == 2 and int(s["collision"].sum()) == 1  # what the scenario gives
+    numbers = json.loads((rep / "report.json").read_text())["groups"]["keep-lane / keep-lane"]
+    assert numbers["ok"] == 4 and numbers["merged"] == 3 and numbers["not_merged"] == 1
+    assert numbers["collisions"] == 1
+    assert numbers["merged_first"]["k"] == 2 and numbers["merged_first"]["n"] == 3
+    assert numbers["headway_ahead_m"]["mean"] == pytest.approx(ahead["headway_at_crossing_m"].mean())
+    assert numbers["headway_behind_m"]["mean"] == pytest.approx(behind["headway_at_crossing_m"].iloc[0])
+    assert f"{ahead['headway_at_crossing_m'].mean():.1f} [" in md
+    assert "| collisions | not reported | 1/4 |" in md
+    assert f"2/3 = {2 / 3:.2f}" in md
+    # the keep-lane runs have one rho pair per run but every condition once: gap/dv fit is tiny
+    assert "| initial gap effect on merging first |" in md
+    assert "no CEI driver" in md
+
+
+@pytest.mark.sumo
+def test_two_models_side_by_side(keep_lane, lc2013, tmp_path):
+    report = build_report([keep_lane, lc2013], tmp_path / "rep")
+    assert list(report.numbers) == ["keep-lane / keep-lane", "sumo:LC2013 / sumo:LC2013"]
+    for slug in ("keep-lane-keep-lane", "sumo-lc2013-sumo-lc2013"):
+        assert (tmp_path / "rep" / f"fig3_traces_{slug}.png").is_file()
+        assert (tmp_path / "rep" / f"fig4_velocity_{slug}.png").is_file()
+    md = report.markdown.read_text()
+    assert "| quantity | paper | ours: keep-lane / keep-lane | ours: sumo:LC2013 / sumo:LC2013 |" in md
+    assert "crossing position y (m), mean ± sd" in md and "min TTC after the crossing" in md
+    lc = pd.read_parquet(lc2013 / "summary.parquet")
+    kept = int(lc["through_kept_speed"].sum())
+    assert report.numbers["sumo:LC2013 / sumo:LC2013"]["through_kept_speed"]["k"] == kept
+    with pytest.raises(ReportInputError, match="no such folder"):
+        build_report([keep_lane, tmp_path / "missing"], tmp_path / "rep2")
+
+
+def test_regressions_match_statsmodels(tmp_path):
+    import statsmodels.formula.api as smf
+
+    def outcome(gap, dv, rho_m, rho_t, rng):
+        return rng.random() < 1 / (1 + np.exp(-(0.15 * (gap - 30) - 0.1 * (dv - 30))))
+
+    rows = synthetic_summary(30, 1, outcome)
+    report = build_report([constructed(tmp_path / "res", rows)], tmp_path / "rep")
+    data = rows.assign(y=rows["merged_first"].astype(int))
+    kin = smf.logit("y ~ gap_m + dv_kmh", data).fit(disp=False)
+    rho = smf.logit("y ~ rho_merge + rho_through", data).fit(disp=False)
+    fits = report.numbers["cei / cei"]["logit"]
+    for fit, ref in ((fits["kinematic"], kin), (fits["rho"], rho)):
+        assert fit["problem"] is None and fit["n"] == len(rows)
+        for name, c in fit["coefficients"].items():
+            assert c["b"] == pytest.approx(ref.params[name], rel=1e-6)
+            assert c["p"] == pytest.approx(ref.pvalues[name], rel=1e-4)
+    md = report.markdown.read_text()
+    assert f"b = {kin.params['gap_m']:+.3f}" in md and f"b = {kin.params['dv_kmh']:+.3f}" in md
+    assert kin.params["gap_m"] > 0 and kin.pvalues["gap_m"] < 0.01
+    assert "agrees in sign and significance" in md
+    assert "left out of Figs. 3, 4 and 6" in md  # no traces in a constructed folder: said, not a crash
+
+
+def test_perfect_separation_and_single_condition_are_reported(tmp_path):
+    rows = synthetic_summary(5, 2, lambda gap, dv, rm, rt, rng: gap >= 40)
+    report = build_report([constructed(tmp_path / "sep", rows)], tmp_path / "rep")
+    assert "perfect separation" in report.numbers["cei / cei"]["logit"]["kinematic"]["problem"]
+    assert "perfect separation" in report.markdown.read_text()
+
+    one = synthetic_summary(8, 3, lambda gap, dv, rm, rt, rng: rng.random() < 0.5)
+    one = one[(one["gap_m"] == 30) & (one["dv_kmh"] == 30)].astype({"merged": object, "merged_first": object})
+    one.loc[one.index[0], ["status", "merged", "merged_first"]] = ["failed", None, None]
+    one.loc[one.index[1], ["merged", "merged_first", "headway_at_crossing_m"]] = [False, None, np.nan]
+    report = build_report([constructed(tmp_path / "one", one)], tmp_path / "rep1")
+    n = report.numbers["cei / cei"]
+    assert n["failed"] == 1 and n["not_merged"] == 1 and n["merged"] == 6
+    assert n["logit"]["kinematic"]["problem"] == "not estimable: gap_m has a single value (30)"
+    assert "not estimable: gap_m has a single value (30) — cannot compare" in report.markdown.read_text()
+
+
+@pytest.mark.parametrize("make", ["missing", "no_summary", "bad_parquet"])
+def test_bad_input_is_one_line_naming_the_path(tmp_path, make):
+    target = tmp_path / "res"
+    if make != "missing":
+        target.mkdir()
+    if make == "bad_parquet":
+        (target / "summary.parquet").write_text("not parquet")
+    proc = cei_sumo("report", str(target), cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(target) in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
