@@ -162,11 +162,13 @@ def fig7_merging_first(table: pd.DataFrame, groups: list[str], path: Path) -> Pa
     fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.4), squeeze=False, sharey=True)
     for ax, group in zip(axes[0], groups):
         g = table[table["group"] == group]
-        for dv, rows in g.groupby("dv_kmh"):
+        n_dv = g["dv_kmh"].nunique()
+        for i, (dv, rows) in enumerate(g.groupby("dv_kmh")):
             rows = rows.sort_values("gap_m")
+            shift = (i - (n_dv - 1) / 2) * 0.6  # m: keep the error bars of the dv lines apart
             p = rows["first"] / rows["n"]
             ci = np.array([wilson_interval(int(k), int(n)) for k, n in zip(rows["first"], rows["n"])]).reshape(-1, 2)
-            ax.errorbar(rows["gap_m"], p, yerr=np.abs(ci.T - p.to_numpy()), marker="o", capsize=3,
+            ax.errorbar(rows["gap_m"] + shift, p, yerr=np.abs(ci.T - p.to_numpy()), marker="o", capsize=3,
                         label=f"dv {dv:g} km/h")
         ax.set(title=group, xlabel="initial gap (m)", ylim=(-0.05, 1.05))
         ax.legend(fontsize=7)
