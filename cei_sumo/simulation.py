@@ -228,7 +228,7 @@ def _trace_row(t: float, role: str, cv: ControlledVehicle, sumo_state, params: D
     inputs = cv.inputs
     if getattr(cv.driver, "sumo_driven", False):
         inputs = np.full(3, np.nan)  # SUMO drives it: no inputs of ours
-        accel = cv.accel_mps2  # SUMO's acceleration
+        accel = cv.accel_mps2  # SUMO's, of the step that ended now (shifted by _accel_of_the_step)
     else:
         accel = params.vehicle.max_accel_mps2 * inputs[0] - params.vehicle.max_decel_mps2 * inputs[1]
     row = {
@@ -346,7 +346,7 @@ def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict,
                 break
             pair.advance()
             bridge.step()
-    trace = pd.DataFrame(rows)
+    trace = _accel_of_the_step(pd.DataFrame(rows), sumo_types)
     summary = {
         "version": __version__,
         "config": _config_dict(config, frame),
@@ -366,6 +366,22 @@ def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict,
     return RunResult(trace=trace, summary=summary)
 
 
+def _accel_of_the_step(trace: pd.DataFrame, sumo_roles) -> pd.DataFrame:
+    """Give SUMO-driven rows the same ``accel`` as model-driven ones: that of the coming step.
+
+    A model-driven row at ``t_k`` holds the acceleration commanded for ``[t_k, t_k+1]``, i.e.
+    ``(v_k+1 - v_k) / dt``. SUMO's ``getAcceleration`` read at ``t_k`` is that of the step that
+    ended at ``t_k`` (getters lag by one step, SPEC section 9), so a SUMO-driven row takes the value
+    read at the next row; its last row gets 0, like a model-driven row after the run's end.
+    (The drivers' *observations* use the lagging value for every vehicle alike: a CEI vehicle's
+    ``accel_mps2`` is also that of the step that ended at ``t_k``.)
+    """
+    for role in sumo_roles:
+        rows = trace.index[trace["vehicle"] == role]
+        trace.loc[rows, "accel"] = np.append(trace.loc[rows, "accel"].to_numpy()[1:], 0.0)
+    return trace
+
+
 def _config_dict(config: RunConfig, frame: MergeFrame) -> dict:
     d = asdict(config)
     d["network"] = str(frame.net_file)
@@ -379,7 +395,10 @@ def _config_dict(config: RunConfig, frame: MergeFrame) -> dict:
 def describe(summary: dict) -> str:
     """One readable line of a run's outcome."""
     c = summary["config"]
-    head = f"gap {c['gap_m']:g} m, dv {c['dv_kmh']:g} km/h, seed {c['seed']}: "
+    head = f"gap {c['gap_m']:g} m, dv {c['dv_kmh']:g} km/h, seed {c['seed']}"
+    if (c["merge_controller"], c["through_controller"]) != ("cei", "cei"):
+        head += f", {c['merge_controller']} merging / {c['through_controller']} through"
+    head += ": "
     if summary["collision"]:
         what = f"COLLISION at t = {summary['duration_s']:.2f} s"
     elif summary.get("merged"):

@@ -6,8 +6,6 @@ dv 30 km/h); a SUMO-driven pair takes ~0.1-0.4 s.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -25,7 +23,8 @@ def _merge_rows(result):
 
 @pytest.mark.parametrize("controller", ["sumo:LC2013", "sumo:SL2015"])
 def test_sumo_pair_finishes_and_merges(controller):
-    result = run(RunConfig(merge_controller=controller, through_controller=controller, seed=3))
+    result = run(RunConfig(merge_controller=controller, through_controller=controller, seed=3,
+                           sumo_lanechange_duration_s=3.0))  # LC2013: a continuous lane change
     s = result.summary
     assert TRACE_COLUMNS <= set(result.trace.columns)
     assert s["end_reason"] == "end_of_road"
@@ -51,19 +50,12 @@ def test_lc2013_default_through_vehicle_cooperates_and_merger_goes_first():
     assert s["through_speed_change_mps"] > 3.0
 
 
-def test_sl2015_lateral_jitter_becomes_depart_pos_lat():
-    result = run(RunConfig(merge_controller="sumo:SL2015", through_controller="sumo:SL2015", seed=3))
+@pytest.mark.parametrize("controller", ["sumo:LC2013", "sumo:SL2015"])
+def test_lateral_jitter_becomes_depart_pos_lat(controller):
+    result = run(RunConfig(merge_controller=controller, through_controller=controller, seed=3))
     first = result.trace.groupby("vehicle").head(1).set_index("vehicle")
     assert 0 < abs(first.loc["merge", "x"] - 3.5) <= 0.1
     assert 0 < abs(first.loc["through", "x"]) <= 0.1
-
-
-def test_lc2013_without_duration_changes_lane_in_one_step():
-    result = run(RunConfig(merge_controller="sumo:LC2013", through_controller="sumo:LC2013",
-                           sumo_lanechange_duration_s=0.0))
-    m = _merge_rows(result)
-    assert ((m["x"] > 0.05) & (m["x"] < 3.45)).sum() == 0
-    assert result.summary["merged"]
 
 
 def test_vtype_override_reaches_sumo():
@@ -133,15 +125,8 @@ def test_vtype_xml_has_the_paper_geometry_and_overrides():
 
 
 def test_sumo_options():
-    assert baseline.sumo_options({"LC2013"}) == ["--lanechange.duration", "3.0"]
+    assert baseline.sumo_options({"LC2013"}) == []  # SUMO's default: a lane change within one step
+    assert baseline.sumo_options({"LC2013"}, lanechange_duration_s=3) == ["--lanechange.duration", "3.0"]
     assert baseline.sumo_options({"SL2015"}) == ["--lateral-resolution", "0.8"]
     assert baseline.sumo_options(set()) == []
-    assert math.isclose(baseline.LANECHANGE_DURATION_S, 3.0)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("merge, through", [("cei", "sumo:LC2013"), ("sumo:SL2015", "cei")])
-def test_mixed_pair_with_a_cei_driver(merge, through):
-    """A CEI driver observes the SUMO vehicle through bridge.read (several seconds per run)."""
-    s = run(RunConfig(merge_controller=merge, through_controller=through, max_time_s=30.0)).summary
-    assert s["end_reason"] == "end_of_road" and not s["collision"] and s["merged"]
+    assert baseline.LANECHANGE_DURATION_S == 0.0

@@ -15,18 +15,23 @@ decel and emergencyDecel 6 m/s^2), ``sigma = 0`` and ``speedFactor = 1`` (determ
 ``tau = 1 s``, ``minGap = 2.5 m``), then the scenario's overrides (any vType attribute of
 SUMO's schema, e.g. ``lcCooperative``, ``lcStrategic``, ``lcAssertive``, ``tau``).
 
-SUMO options (SPEC section 9): LC2013 changes lanes within one step unless
-``--lanechange.duration`` is set; we set it (default 3 s, :data:`LANECHANGE_DURATION_S`) so that
-the lateral motion, and so the crossing of ``x = lw/2``, is visible in the trace. SL2015 needs
-the sublane model, ``--lateral-resolution`` (default 0.8 m); with it SUMO refuses vTypes that
-name LC2013, so one run cannot hold both. The lateral jitter of the initial state is given to
-SL2015 as ``departPosLat``; LC2013 (no sublanes) starts on the lane centre.
+SUMO options (SPEC section 9): LC2013 changes lanes within one step (SUMO's default, kept as
+ours: :data:`LANECHANGE_DURATION_S` = 0) unless ``--lanechange.duration`` is set (e.g. 3 s, a
+scenario/CLI option), which makes the lateral motion continuous. SL2015 needs the sublane model,
+``--lateral-resolution`` (default 0.8 m); with it SUMO refuses vTypes that name LC2013, so one
+run cannot hold both. A CEI vehicle placed with ``moveToXY`` works unchanged with the sublane
+model (its SUMO pose stays exact).
 
-Measured with SUMO 1.28.0 on the paper's default condition (gap 30 m, dv 30 km/h): with two
-LC2013 vehicles the through vehicle brakes at once to let the merging vehicle in (default
-``lcCooperative = 1``) and the merging vehicle merges ahead; with two SL2015 vehicles the through
-vehicle keeps its speed and the merging vehicle slows down and merges behind it near the end of
-the merge lane.
+Same initial state: the vehicle departs at t = 0 exactly at the CEI counterpart's initial state
+(:func:`vehicle_xml`): lane, front bumper, speed and, for both models, the lateral offset from the
+lane centre as ``departPosLat`` (SUMO 1.28 keeps it for LC2013 too). Heading is SUMO's (along the
+lane, pi/2). So its first trace row equals the CEI one of the same configuration and seed.
+
+Measured with SUMO 1.28.0 (see ``tests/test_baseline.py``): with two LC2013 vehicles the
+through vehicle brakes at once (at up to 6 m/s^2, default ``lcCooperative = 1``) to let the merging
+vehicle in, and the merging vehicle merges ahead; with two SL2015 vehicles the through vehicle
+keeps its speed and the merging vehicle slows down and merges behind it near the end of the
+merge lane.
 """
 
 from __future__ import annotations
@@ -47,8 +52,8 @@ from .bridge import SumoBridge
 LANE_CHANGE_MODELS = {"sumo:LC2013": "LC2013", "sumo:SL2015": "SL2015"}
 """Controller name -> SUMO ``laneChangeModel``."""
 
-LANECHANGE_DURATION_S = 3.0
-"""Default ``--lanechange.duration`` for LC2013 runs, s."""
+LANECHANGE_DURATION_S = 0.0
+"""Default ``--lanechange.duration`` for LC2013 runs, s (0 = SUMO's default: within one step)."""
 
 LATERAL_RESOLUTION_M = 0.8
 """Default ``--lateral-resolution`` for SL2015 runs, m."""
@@ -182,9 +187,9 @@ def vehicle_xml(vehicle_id: str, type_id: str, route_id: str, state, frame, mode
                 length_m: float) -> str:
     """One ``<vehicle>`` departing at t = 0 at merge-frame ``state = (x, y, heading, speed)``.
 
-    ``departPos`` is the front bumper (``y + length / 2``, SUMO's position); for SL2015 the
-    lateral offset from the lane centre becomes ``departPosLat`` (SUMO's points left, the merge
-    frame's ``x`` right).
+    ``departPos`` is the front bumper (``y + length / 2``, SUMO's position); the lateral offset
+    from the lane centre becomes ``departPosLat`` (SUMO's points left, the merge frame's ``x``
+    right), for LC2013 as for SL2015. ``model`` is kept for the signature's sake (both the same).
     """
     x, y, _, v = (float(s) for s in state)
     lane = frame.lane_index_at(x)
@@ -197,9 +202,8 @@ def vehicle_xml(vehicle_id: str, type_id: str, route_id: str, state, frame, mode
         "departPos": y + length_m / 2,
         "departSpeed": max(v, 0.0),
     }
-    if model == "SL2015":
-        lane_centre_x = frame.lane_width_m if lane == 0 else 0.0
-        attrs["departPosLat"] = -(x - lane_centre_x)
+    lane_centre_x = frame.lane_width_m if lane == 0 else 0.0
+    attrs["departPosLat"] = -(x - lane_centre_x)
     text = " ".join(f"{k}={quoteattr(_xml_value(v))}" for k, v in attrs.items())
     return f"    <vehicle {text}/>"
 
