@@ -12,15 +12,22 @@ import sys
 from pathlib import Path
 
 EXIT_BAD_INPUT = 2
+LANECHANGE_DURATION_S = 0.0
+"""Default of ``run --lanechange-duration`` (= :data:`cei_sumo.sumo.baseline.LANECHANGE_DURATION_S`), s."""
+LATERAL_RESOLUTION_M = 0.8
+"""Default of ``run --lateral-resolution`` (= :data:`cei_sumo.sumo.baseline.LATERAL_RESOLUTION_M`), m."""
 RUN_OPTION_OF_FIELD = {
     "gap_m": "--gap",
     "dv_kmh": "--dv",
     "rho_merge": "--rho-merge",
     "rho_through": "--rho-through",
     "max_time_s": "--max-time",
-    "merge_controller": "--controller",
-    "through_controller": "--controller",
+    "merge_controller": "--controller-merge",
+    "through_controller": "--controller-through",
+    "sumo_lanechange_duration_s": "--lanechange-duration",
+    "sumo_lateral_resolution_m": "--lateral-resolution",
 }
+"""The ``run`` option of each :class:`~cei_sumo.simulation.RunConfig` field it sets."""
 
 
 class InputError(Exception):
@@ -32,7 +39,7 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.network is not None and not Path(args.network).is_file():
         raise InputError(f"--network: no such file: {args.network}")
-    controller = args.controller
+    controllers, options = _controllers(args)
     config = RunConfig(
         gap_m=args.gap,
         dv_kmh=args.dv,
@@ -40,22 +47,45 @@ def _run(args: argparse.Namespace) -> int:
         rho_merge=args.rho_merge,
         rho_through=args.rho_through,
         network=args.network,
-        merge_controller=controller,
-        through_controller=controller,
+        merge_controller=controllers["merge"],
+        through_controller=controllers["through"],
         scripted_lane_change_y_m=args.lane_change_at,
         max_time_s=args.max_time,
         gui=args.gui,
+        sumo_lanechange_duration_s=args.lanechange_duration,
+        sumo_lateral_resolution_m=args.lateral_resolution,
     )
     try:
         config.validate()
     except ValueError as exc:
         name, _, rest = str(exc).partition(":")
-        raise InputError(f"{RUN_OPTION_OF_FIELD.get(name, name)}:{rest}") from exc
+        option = options.get(name) or RUN_OPTION_OF_FIELD.get(name, name)
+        raise InputError(f"{option}:{rest}") from exc
     result = run(config)
     result.write(args.out)
     print(describe(result.summary))
     print(f"wrote {Path(args.out) / 'trace.parquet'} and {Path(args.out) / 'summary.json'}")
     return 0
+
+
+def _controllers(args: argparse.Namespace) -> tuple[dict[str, str], dict[str, str]]:
+    """The controller of each role and the option that set it.
+
+    ``--controller`` sets both roles; ``--controller-merge`` / ``--controller-through`` override
+    it for one role. Returns ``({role: controller}, {RunConfig field: option})``; raises
+    :class:`InputError` naming the option of an unknown controller.
+    """
+    from .simulation import CONTROLLERS
+
+    controllers, options = {}, {}
+    for role in ("merge", "through"):
+        own = getattr(args, f"controller_{role}")
+        option, value = (f"--controller-{role}", own) if own is not None else ("--controller", args.controller)
+        if value not in CONTROLLERS:
+            raise InputError(f"{option}: expected one of {', '.join(CONTROLLERS)}, got {value!r}")
+        controllers[role] = value
+        options[f"{role}_controller"] = option
+    return controllers, options
 
 
 def _net_build(args: argparse.Namespace) -> int:
@@ -88,9 +118,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--rho-through", type=float, default=0.65, help="through driver's risk threshold")
     r.add_argument("--network", default=None, help="a .net.xml with a merge lane (default: networks/merge)")
     r.add_argument("--out", default="results/run", help="output folder (default results/run)")
-    r.add_argument("--controller", default="cei", choices=["cei", "keep-lane", "sumo:LC2013", "sumo:SL2015"],
-                   help="driver of both vehicles (default cei; keep-lane = keep speed and lane; "
-                        "sumo:* = SUMO's own lane-change model drives them)")
+    r.add_argument("--controller", default="cei", metavar="NAME",
+                   help="driver of both vehicles: cei (default), keep-lane (keep speed and lane), "
+                        "sumo:LC2013 or sumo:SL2015 (SUMO's own car following and lane-change model)")
+    r.add_argument("--controller-merge", default=None, metavar="NAME",
+                   help="driver of the merging vehicle only (overrides --controller)")
+    r.add_argument("--controller-through", default=None, metavar="NAME",
+                   help="driver of the through vehicle only (overrides --controller)")
+    r.add_argument("--lanechange-duration", type=float, default=LANECHANGE_DURATION_S, metavar="S",
+                   help="sumo:LC2013 only: SUMO's --lanechange.duration, s (default 0 = SUMO's "
+                        "lane change within one step)")
+    r.add_argument("--lateral-resolution", type=float, default=LATERAL_RESOLUTION_M, metavar="M",
+                   help="sumo:SL2015 only: SUMO's --lateral-resolution (sublane model), m "
+                        f"(default {LATERAL_RESOLUTION_M:g}); applies to the whole simulation")
     r.add_argument("--lane-change-at", type=float, default=None, metavar="Y",
                    help="keep-lane only: the merging vehicle changes lanes from y = Y m on")
     r.add_argument("--max-time", type=float, default=60.0, help="stop after this many simulated s")

@@ -110,3 +110,49 @@ def test_net_build_of_a_folder_without_sources_fails_in_one_line(tmp_path):
     proc = cei_sumo("net", "build", str(empty), cwd=tmp_path)
     assert proc.returncode == EXIT_BAD_INPUT
     assert len(proc.stderr.splitlines()) == 1 and str(empty) in proc.stderr
+
+
+# -- per-role controllers (issue 6) -------------------------------------------------------------
+
+@pytest.mark.sumo
+def test_run_with_per_role_sumo_controllers(tmp_path):
+    proc = cei_sumo("run", "--controller-merge", "sumo:SL2015", "--controller-through", "sumo:SL2015",
+                    "--gap", "20", "--dv", "30", "--out", "sl", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "sl" / "summary.json").read_text())
+    c = summary["config"]
+    assert (c["merge_controller"], c["through_controller"], c["gap_m"]) == ("sumo:SL2015", "sumo:SL2015", 20.0)
+    assert c["sumo_lateral_resolution_m"] == 0.8
+    assert summary["merged_first"] is False  # SL2015 yields at a 20 m gap
+    assert "sumo:SL2015 merging / sumo:SL2015 through" in proc.stdout
+
+
+@pytest.mark.sumo
+def test_per_role_flag_overrides_controller_and_lanechange_duration_is_passed(tmp_path):
+    proc = cei_sumo("run", "--controller", "sumo:LC2013", "--controller-merge", "keep-lane", "--lane-change-at",
+                    "220", "--lanechange-duration", "2.5", "--out", "o", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    c = json.loads((tmp_path / "o" / "summary.json").read_text())["config"]
+    assert (c["merge_controller"], c["through_controller"]) == ("keep-lane", "sumo:LC2013")
+    assert c["sumo_lanechange_duration_s"] == 2.5
+
+
+@pytest.mark.parametrize("args, option, value", [
+    (["--controller-merge", "sumo:IDM"], "--controller-merge", "sumo:IDM"),
+    (["--controller-through", "CEI"], "--controller-through", "CEI"),
+    (["--controller", "human"], "--controller", "human"),
+    (["--controller", "sumo:LC2013", "--controller-through", "sumo:SL2015"], "--controller-through", "sumo:SL2015"),
+    (["--lanechange-duration", "-1"], "--lanechange-duration", "-1"),
+    (["--lateral-resolution", "0"], "--lateral-resolution", "0"),
+])
+def test_bad_controller_options_name_the_option(tmp_path, args, option, value):
+    line = bad_run(args, tmp_path)
+    assert line.startswith(f"cei-sumo: error: {option}:") and value in line
+
+
+def test_cli_defaults_match_the_baseline_module():
+    from cei_sumo import cli
+    from cei_sumo.sumo import baseline
+
+    assert cli.LANECHANGE_DURATION_S == baseline.LANECHANGE_DURATION_S
+    assert cli.LATERAL_RESOLUTION_M == baseline.LATERAL_RESOLUTION_M
