@@ -14,9 +14,19 @@ varying slowest (nested loops); repetitions innermost. Run ``i`` of the expansio
 ``through.gap_m = 30``, ``rho0p6`` for ``0.6``, ``m`` for a minus sign), and is left out when
 there is no grid (``c00_r007``). Sorting run ids as strings gives the expansion order.
 
-Seeds: run (cell ``c``, repetition ``r``) gets
+Controller pairs: the top-level key ``pair = "<merge>/<through>"`` (e.g. ``"cei/sumo:LC2013"``)
+sets ``merge.controller`` and ``through.controller`` together (give one or the other); as a grid
+key (``"pair" = ["cei/cei", "sumo:SL2015/cei", …]``) it compares controller pairs without the
+cross product of the two role keys (which would hold pairs SUMO cannot run, LC2013 with SL2015).
+
+Seeds: run (condition ``c``, repetition ``r``) gets
 ``SeedSequence(master_seed, spawn_key=(c, r)).generate_state(1, uint64)[0] >> 1`` (63 bits),
-never anything that depends on the order in which workers pick runs. A risk threshold drawn
+never anything that depends on the order in which workers pick runs. The *condition* is the
+cell without its controller keys (:data:`CONTROLLER_KEYS`: ``pair``, ``merge.controller``,
+``through.controller``), numbered in the same order as the cells; with no controller key in the
+grid it is the cell number. So runs that differ only in their controllers share their seed, and
+therefore their initial state, lateral jitter, risk thresholds and noise streams (common random
+numbers for a comparison of controllers). A risk threshold drawn
 from a distribution for role ``k`` (0 = merge, 1 = through) comes from
 ``default_rng(SeedSequence(run_seed, spawn_key=(3, k)))`` (``simulation.run`` uses the spawned
 children ``(0,)``-``(2,)`` of the run seed for the lateral jitter and the drivers); draws outside
@@ -46,6 +56,7 @@ import numpy as np
 
 from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, VehicleParams, override
 from .simulation import CONTROLLERS, ROLES, RunConfig
+from .sumo.baseline import LANECHANGE_DURATION_S, LATERAL_RESOLUTION_M
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -57,7 +68,9 @@ RHO_STREAM = 3
 CELL_WIDTH, REP_WIDTH = 2, 3
 """Minimum zero-padded widths of the cell and repetition numbers in run ids."""
 TOP_KEYS = ("name", "description", "seed", "repetitions", "network", "step_s", "max_time_s",
-            "grid", "sumo", "merge", "through")
+            "grid", "sumo", "pair", "merge", "through")
+CONTROLLER_KEYS = ("pair", "merge.controller", "through.controller")
+"""Grid keys that choose controllers: they do not enter a run's seed (module docstring)."""
 ROLE_KEYS = {
     "merge": ("controller", "distance_to_end_m", "dv_kmh", "speed_mps", "lateral_jitter_m", "rho",
               "lane_change_at_y_m", "cei", "vtype"),
@@ -88,6 +101,8 @@ class RunSpec:
     """Position in the expansion (0-based)."""
     cell: int
     repetition: int
+    condition: int
+    """The cell without its controller keys; with ``repetition``, it gives the run's seed."""
     cell_values: tuple
     """``((grid key path, value), …)`` of this run's cell."""
     config: RunConfig
@@ -95,7 +110,8 @@ class RunSpec:
     def parameters(self) -> dict:
         """The run's parameters as flat scalar columns (for the batch summary)."""
         c = self.config
-        row = {"run_id": self.run_id, "index": self.index, "cell": self.cell, "repetition": self.repetition}
+        row = {"run_id": self.run_id, "index": self.index, "cell": self.cell, "repetition": self.repetition,
+               "condition": self.condition}
         for f in fields(RunConfig):
             value = getattr(c, f.name)
             if f.name in ("gui", "backend", "network", "lateral_jitter_m"):
@@ -298,15 +314,7 @@ def _cell(data: dict, base_dir: Path, frames: dict) -> _Cell:
     merge, through = _role(data, "merge"), _role(data, "through")
     sumo = _table("sumo", data.get("sumo", {}))
     _known("sumo", sumo, SUMO_KEYS)
-    controllers = {}
-    for role, table in (("merge", merge), ("through", through)):
-        c = _string(f"{role}.controller", table.get("controller", "cei"))
-        if c not in CONTROLLERS:
-            raise _Bad(f"{role}.controller", f"expected one of {', '.join(CONTROLLERS)}, got {c!r}")
-        controllers[role] = c
-    if {controllers["merge"], controllers["through"]} == {"sumo:LC2013", "sumo:SL2015"}:
-        raise _Bad("through.controller", "sumo:LC2013 and sumo:SL2015 cannot share one run "
-                                          "(SL2015 needs the sublane model, which refuses LC2013)")
+    controllers = _controllers(data, merge, through)
 
     network = _network(data.get("network", "default"), base_dir, frames)
     frame = frames[network]
@@ -354,9 +362,10 @@ def _cell(data: dict, base_dir: Path, frames: dict) -> _Cell:
                                          hi_open=True),
         merge_vtype=_overrides_vtype("merge", merge.get("vtype", {})),
         through_vtype=_overrides_vtype("through", through.get("vtype", {})),
-        sumo_lanechange_duration_s=_number("sumo.lanechange_duration_s", sumo.get("lanechange_duration_s", 3.0), 0),
-        sumo_lateral_resolution_m=_number("sumo.lateral_resolution_m", sumo.get("lateral_resolution_m", 0.8), 0,
-                                          lo_open=True),
+        sumo_lanechange_duration_s=_number("sumo.lanechange_duration_s",
+                                           sumo.get("lanechange_duration_s", LANECHANGE_DURATION_S), 0),
+        sumo_lateral_resolution_m=_number("sumo.lateral_resolution_m",
+                                          sumo.get("lateral_resolution_m", LATERAL_RESOLUTION_M), 0, lo_open=True),
     )
     rho = {role: _rho(f"{role}.rho", table.get("rho", 0.625 if role == "merge" else 0.65))
            for role, table in (("merge", merge), ("through", through))}
@@ -371,6 +380,29 @@ def _cell(data: dict, base_dir: Path, frames: dict) -> _Cell:
 _CONFIG_KEY = {"gap_m": "through.gap_m", "dv_kmh": "merge.dv_kmh", "through_speed_mps": "through.speed_mps",
                "merge_distance_to_end_m": "merge.distance_to_end_m", "merge_params": "merge.cei",
                "through_params": "through.cei", "through_controller": "through.controller"}
+
+
+def _controllers(data: dict, merge: dict, through: dict) -> dict[str, str]:
+    """The controller of each role, from ``pair`` or from ``<role>.controller`` (default cei)."""
+    if "pair" in data:
+        for role, table in (("merge", merge), ("through", through)):
+            if "controller" in table:
+                raise _Bad("pair", f"give either pair or {role}.controller, not both")
+        value = _string("pair", data["pair"])
+        parts = value.split("/")
+        if len(parts) != 2:
+            raise _Bad("pair", f"expected '<merge controller>/<through controller>', got {value!r}")
+        keys, values = ("pair", "pair"), parts
+    else:
+        keys = ("merge.controller", "through.controller")
+        values = [_string(k, t.get("controller", "cei")) for k, t in zip(keys, (merge, through))]
+    for key, c in zip(keys, values):
+        if c not in CONTROLLERS:
+            raise _Bad(key, f"expected one of {', '.join(CONTROLLERS)}, got {c!r}")
+    if set(values) == {"sumo:LC2013", "sumo:SL2015"}:
+        raise _Bad(keys[1], "sumo:LC2013 and sumo:SL2015 cannot share one run "
+                            "(SL2015 needs the sublane model, which refuses LC2013)")
+    return dict(zip(ROLES, values))
 
 
 def _network(value: Any, base_dir: Path, frames: dict) -> str:
@@ -432,6 +464,7 @@ def _build(path: Path, data: dict, text: bytes) -> Scenario:
     frames: dict = {}
     _cell(base, path.parent, frames)  # errors of the base scenario name its own keys
     labels = _labellers([k for k, _ in grid])
+    conditions = _condition_numbers(grid)
     n_cells = math.prod(len(v) for _, v in grid)
     cw = max(CELL_WIDTH, len(str(n_cells - 1)))
     rw = max(REP_WIDTH, len(str(reps - 1)))
@@ -450,14 +483,15 @@ def _build(path: Path, data: dict, text: bytes) -> Scenario:
         values = tuple((key, value) for (key, _), (_, value) in zip(grid, combo))
         label = "_".join(lab(i, value) for lab, (i, value) in zip(labels, combo))
         stem = f"c{cell_index:0{cw}d}" + (f"_{label}" if label else "")
+        condition = conditions[cell_index]
         for rep in range(reps):
-            run_seed = derive_seed(seed, cell_index, rep)
+            run_seed = derive_seed(seed, condition, rep)
             rhos = {}
             for k, role in enumerate(ROLES):
                 rng = np.random.default_rng(np.random.SeedSequence(run_seed, spawn_key=(RHO_STREAM, k)))
                 rhos[role] = draw_rho(cell.rho[role], rng, f"{role}.rho")
             config = replace(cell.config, seed=run_seed, rho_merge=rhos["merge"], rho_through=rhos["through"])
-            runs.append(RunSpec(f"{stem}_r{rep:0{rw}d}", len(runs), cell_index, rep, values, config))
+            runs.append(RunSpec(f"{stem}_r{rep:0{rw}d}", len(runs), cell_index, rep, condition, values, config))
     return Scenario(
         path=path,
         name=str(data.get("name", path.stem)),
@@ -469,6 +503,18 @@ def _build(path: Path, data: dict, text: bytes) -> Scenario:
         grid=tuple((k, tuple(v)) for k, v in grid),
         runs=tuple(runs),
     )
+
+
+def _condition_numbers(grid: list[tuple[str, list]]) -> list[int]:
+    """Per cell (expansion order), the number of its condition: its values of the grid keys
+    that are not :data:`CONTROLLER_KEYS`, numbered like cells (first key slowest)."""
+    ranges = [range(len(values)) if key not in CONTROLLER_KEYS else range(1) for key, values in grid]
+    numbering = {combo: n for n, combo in enumerate(itertools.product(*ranges))}
+    out = []
+    for combo in itertools.product(*(range(len(values)) for _, values in grid)):
+        key = tuple(0 if k in CONTROLLER_KEYS else i for (k, _), i in zip(grid, combo))
+        out.append(numbering[key])
+    return out
 
 
 def derive_seed(master_seed: int, cell: int, repetition: int) -> int:
@@ -488,7 +534,10 @@ def _labellers(keys: list[str]):
     def make(name):
         return lambda i, value: f"{name}{_label_value(i, value)}"
 
-    return [make(n) for n in names]
+    def pair(i, value):  # "sumo:SL2015/cei" -> "pairSL2015-cei"
+        return "pair" + _label_value(i, str(value).replace("sumo:", ""))
+
+    return [pair if k == "pair" else make(n) for k, n in zip(keys, names)]
 
 
 def _label_value(i: int, value: Any) -> str:

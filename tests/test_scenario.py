@@ -126,6 +126,27 @@ controller = "sumo:LC2013"
     assert sc.runs[0].run_id == "c00_merge-rho0p6_through-rho0p7_dvm5p5_controllersumo-LC2013_r000"
 
 
+def test_grid_over_controller_pairs_shares_seeds_across_pairs(tmp_path):
+    sc = load_scenario(write(tmp_path, """
+seed = 5
+repetitions = 2
+[grid]
+"through.gap_m" = [20, 40]
+pair = ["cei/cei", "sumo:LC2013/keep-lane", "keep-lane/sumo:SL2015"]
+"""))
+    assert [r.run_id for r in sc.runs[:4]] == ["c00_gap20_paircei-cei_r000", "c00_gap20_paircei-cei_r001",
+                                               "c01_gap20_pairLC2013-keep-lane_r000",
+                                               "c01_gap20_pairLC2013-keep-lane_r001"]
+    assert [(r.config.merge_controller, r.config.through_controller) for r in sc.runs[::2]] == [
+        ("cei", "cei"), ("sumo:LC2013", "keep-lane"), ("keep-lane", "sumo:SL2015")] * 2
+    assert [r.condition for r in sc.runs[::2]] == [0, 0, 0, 1, 1, 1]
+    for r in sc.runs:  # the seed comes from (condition, repetition): the pair does not enter it
+        assert r.config.seed == derive_seed(5, r.condition, r.repetition)
+    assert len({r.config.seed for r in sc.runs}) == 4
+    assert sc.runs[2].parameters()["grid.pair"] == "sumo:LC2013/keep-lane"
+    assert sc.runs[2].parameters()["condition"] == 0
+
+
 def test_grid_over_nested_overrides_in_dotted_form(tmp_path):
     sc = load_scenario(write(tmp_path, """
 [grid]
@@ -229,6 +250,11 @@ BAD = [
      "through.controller: sumo:LC2013 and sumo:SL2015 cannot share one run"),
     ("[sumo]\nlateral_resolution = 0.8\n", "sumo.lateral_resolution: unknown key (did you mean 'lateral_resolution_m'?"),
     ("merge = 3\n", "merge: expected a table, got 3"),
+    ('pair = "cei"\n', "pair: expected '<merge controller>/<through controller>', got 'cei'"),
+    ('pair = "cei/sumo:IDM"\n', "pair: expected one of cei, keep-lane, sumo:LC2013, sumo:SL2015, got 'sumo:IDM'"),
+    ('pair = "cei/cei"\n[through]\ncontroller = "cei"\n', "pair: give either pair or through.controller, not both"),
+    ('[grid]\npair = ["cei/cei", "sumo:SL2015/sumo:LC2013"]\n',
+     "grid.pair[1]: sumo:LC2013 and sumo:SL2015 cannot share one run"),
 ]
 
 
