@@ -2,8 +2,9 @@
 
 Every run here is a real SUMO simulation (libsumo) and, where a role is ``cei``, the real CEI
 driver and solver. SUMO-only runs take ~0.2 s; runs with a CEI driver are cut to a few
-simulated seconds unless marked slow. The numbers asserted for LC2013 / SL2015 are what SUMO
-1.28.0 does (module docstring of :mod:`cei_sumo.sumo.baseline`).
+simulated seconds, except the four whole mixed-pair runs (0.5-5 s each). The numbers asserted
+for LC2013 / SL2015 are what SUMO 1.28.0 does (module docstring of :mod:`cei_sumo.sumo.baseline`);
+the outcomes of mixed pairs are not pinned (they follow the CEI model, which still changes).
 """
 
 from __future__ import annotations
@@ -154,9 +155,9 @@ def test_sumo_rows_have_the_trace_schema_and_the_same_metrics():
     assert {k: s[k] for k in again} == again
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("merge, through", MIXED_PAIRS)
 def test_mixed_pairs_run_to_an_outcome(merge, through):
+    """Whole runs (0.5-5 s each): a CEI driver and a SUMO vehicle, both directions."""
     result = run(RunConfig(merge_controller=merge, through_controller=through))
     s = result.summary
     assert s["end_reason"] == "end_of_road" and not s["collision"]
