@@ -80,7 +80,10 @@ class CommunicationParams:
     memory_s: float = 0.25
     """Length of the velocity/acceleration memory; 12 samples at 50 Hz incl. the current one."""
     alpha_v: float = 0.3
-    """Scale of the Wiener noise on observed velocity, m/s per unit W."""
+    """Scale of the Wiener noise on observed velocity, m/s per unit W. Varied (issue 5, with
+    ``a_c = 0.5``): 0.6 gave more variability within a condition but a rear-end collision in
+    54 runs (a through driver closing to contact on a merger it saw 0.9 m/s too fast); 0.3 gave
+    no collision in 108 runs."""
     alpha_a: float = 0.1
     """Scale of the Wiener noise on observed acceleration, m/s^2 per unit W."""
     noise: Literal["wiener", "ou"] = "wiener"
@@ -93,8 +96,12 @@ class CommunicationParams:
 class BeliefParams:
     """Belief about the other vehicle, eqs. (3)-(7) and SPEC section 4."""
 
-    comfortable_accel_mps2: float = 1.0
-    """``a_c`` of eq. (4), ``sigma = a_c t^2 / 2``; a calibration parameter, not in the paper."""
+    comfortable_accel_mps2: float = 0.5
+    """``a_c`` of eq. (4), ``sigma = a_c t^2 / 2``; a calibration parameter, not in the paper.
+    Calibrated (issue 5), 9 conditions x 4-8 seeds: at 1.0 a collision 3 s ahead is perceived
+    below 0.47 (= 0.75 rho), so mergers went ahead of much faster through vehicles: 4 collisions
+    in 36 runs, no gap effect. 0.7: 1/36 collisions; 0.5: 0/108 collisions, gap effect positive
+    and speed-difference effect negative; 0.4: 1/72 collisions and fewer merges first."""
     heading_threshold_rad: float = 0.02
     """``theta_t``: a lane change is believed in progress when ``|theta - pi/2| > theta_t``."""
     lane_change_duration_s: float = 3.0
@@ -141,6 +148,11 @@ class PlannerParams:
     max_iter: int = 30
     """IPOPT iteration cap per solve (never a wall-time cap: determinism). Probes: solves
     that converge do so in 6-14 iterations (32 of 35); the rest ran to any cap."""
+    first_max_iter: int = 100
+    """Iteration cap of a driver's very first plan (no plan to continue yet, so a failure there
+    puts the driver on an emergency plan from the start). Probe: a cold first plan at gap 30 m /
+    dv 40 km/h needed 103 iterations; with the 30-iteration cap it ended in an emergency brake
+    to a standstill in the merge lane."""
     retry_max_iter: int = 8
     """Iteration cap of the retry solve on the step after an emergency plan: in a conflict
     with no feasible way out the paper's rule retries every step, so each retry must be
@@ -155,6 +167,12 @@ class PlannerParams:
     """Solve every initial guess and keep the lowest-cost acceptable plan (slower), instead of
     the first converged acceptable one in the order: continued plan, then the tactical
     guesses from the least to the most risky roll-out."""
+    replan_at_plan_end: bool = True
+    """Also replan once the last solved plan has been executed to its end (the whole horizon
+    ``T`` has passed without a replan). The paper replans only on risk, and "continuing" a plan
+    means holding speed and lateral position; without this rule a driver whose plan ended in a
+    standstill (an emergency brake in the merge lane, boundary risk 0.38 < rho at y = 268 m)
+    stayed stopped for the rest of the run (1 of 9 runs at gap 40 m / dv 40 km/h, seed 0)."""
     retry_delay_s: float = 0.0
     """Minimum time between two failed replans (0 = off, the paper's rule)."""
 

@@ -89,7 +89,7 @@ def test_negative_observed_speed_is_clamped():
 def test_sigma_eq4():
     b = believe(obs(), T, True, BP, TR, VD)
     for t in (0.02, 1.0, 7.0):
-        assert b.sigma_m[at(b, t)] == pytest.approx(0.5 * 1.0 * t * t, abs=1e-12)
+        assert b.sigma_m[at(b, t)] == pytest.approx(0.5 * BP.comfortable_accel_mps2 * t * t, abs=1e-12)
     b2 = believe(obs(), T, True, BeliefParams(comfortable_accel_mps2=2.5), TR, VD)
     assert b2.sigma_m == pytest.approx(2.5 * 0.5 * T**2)
 

@@ -7,8 +7,9 @@ The satisficing loop of the paper's section II-A and SPEC section 6, one call of
 2. **believe**: belief points at the plan's times (eqs. 3-7, :mod:`.belief`);
 3. **evaluate** the continued plan (its remaining inputs, the tail extended with "hold speed,
    hold lateral position") against the belief (eqs. 8-10, :mod:`.risk`);
-4. **replan** if any risk part exceeds ``rho`` (and on the first step, and on the step after
-   an emergency plan): solve eq. (1) with every risk part ``<= 0.75 rho`` (``0.95 rho`` after an
+4. **replan** if any risk part exceeds ``rho`` (and on the first step, on the step after
+   an emergency plan, and once the last solved plan has run its whole horizon:
+   ``replan_at_plan_end``; the trace's ``replan_reason`` says which): solve eq. (1) with every risk part ``<= 0.75 rho`` (``0.95 rho`` after an
    emergency). A solution is *accepted* when the evaluator, re-checking the plan as it will be
    executed (its inputs rolled out at 50 Hz by the simulator's own step), finds every part
    ``<= rho`` — whatever the solver's status said. Guesses are tried in order: the continued
@@ -183,7 +184,10 @@ class CEIDriver:
         p = self.planner.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, bound, self.phi_hist)
         iterations = 0
         self.replans += 1
-        cap = pp.retry_max_iter if self.emergency_last else pp.max_iter
+        if self.plan_states is None:
+            cap = pp.first_max_iter
+        else:
+            cap = pp.retry_max_iter if self.emergency_last else pp.max_iter
         best = None
         for w0, lam, label in self._guesses(own, belief):
             sol = self.planner.solve(p, own, w0, lam, max_iter=cap)
@@ -258,16 +262,24 @@ class CEIDriver:
         belief = believe(obs, self.t_s, not self.params.is_merging, self.params.belief, self.params.track,
                          self.params.desired_speed_mps)
         self._row = {"obs_speed": obs.speed_mps, "obs_accel": obs.accel_mps2, "noise_speed": obs.noise_speed,
-                     "noise_accel": obs.noise_accel, "replanned": False, "emergency": False,
+                     "noise_accel": obs.noise_accel, "replanned": False, "replan_reason": "", "emergency": False,
                      "solver_status": "", "solver_iterations": 0, "solver_solves": 0, "solver_wall_s": 0.0,
                      "plan_guess": ""}
         if self.plan_states is not None:
             self._continue_plan(own)
             self._steps_since_solve += 1
             risk = self.evaluate(self.plan_states[1:], belief)
-            must = self.emergency_last or max(risk) > self.params.rho
+            if self.emergency_last:
+                reason = "retry"
+            elif max(risk) > self.params.rho:
+                reason = "risk"
+            elif self.params.planner.replan_at_plan_end and self._steps_since_solve >= self.n_points:
+                reason = "plan_end"
+            else:
+                reason = ""
         else:
-            must = True
+            reason = "first"
+        must = bool(reason)
         delay = self.params.planner.retry_delay_s
         if must and self.emergency_last and delay > 0 and self.t - self._last_failed_replan_t < delay:
             must = False  # documented option, off by default: wait before retrying
@@ -276,8 +288,8 @@ class CEIDriver:
             if self.emergency_last:
                 self._last_failed_replan_t = self.t
             risk = self.evaluate(self.plan_states[1:], belief)
-            self._row.update(replanned=True, emergency=self.emergency_last, solver_status=status,
-                             solver_iterations=iterations)
+            self._row.update(replanned=True, replan_reason=reason, emergency=self.emergency_last,
+                             solver_status=status, solver_iterations=iterations)
         self._row.update(risk_collision=risk[0], risk_boundary=risk[1], risk_crossing=risk[2])
         inputs = self.plan_inputs[0].copy()
         self.phi_hist = np.array([self.phi_hist[1], self.phi_hist[2], inputs[2] * self.params.vehicle.max_steer_rad])

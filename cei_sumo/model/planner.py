@@ -21,10 +21,17 @@ Every solve is capped by iterations, never by wall time (determinism).
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, replace
 
-import casadi as ca
+# One BLAS thread for IPOPT's linear algebra (MUMPS): the KKT systems here are small and banded,
+# and a batch runs one simulation per core. Replaying 132 recorded solves on this 2-core machine
+# with other jobs running: 67 ms median with one thread, 91 ms with OpenBLAS's default. Read by
+# CasADi's OpenBLAS when IPOPT is first loaded; a value the user set is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import casadi as ca  # noqa: E402
 import numpy as np
 
 from ..params import STEP_S, DriverParams
@@ -46,7 +53,10 @@ _BASE_IPOPT = {
     # adaptive barrier update often throwing a nearly converged iterate far off (cost 1e6,
     # restoration failure) a few iterations later. On 16 cold lane-change solves this cut
     # failures from 10 to 2 and the median solve from 300 ms to 89 ms.
-    "acceptable_iter": 2,
+    # acceptable_iter 1 (was 2): replaying 46 recorded replans of the 9 conditions, the median
+    # solve fell from 28.5 to 13 iterations, 27 instead of 23 converged, the same 33 passed the
+    # evaluator, and the summed cost of the accepted plans changed by < 1e-5.
+    "acceptable_iter": 1,
     "acceptable_tol": 1e-2,
     "acceptable_constr_viol_tol": 1e-4,
 }
@@ -232,7 +242,8 @@ class Planner:
         nlp = {"x": self._w_sym, "p": self._p_sym, "f": cost, "g": self._g_sym}
         pp = p.planner
         self._cap = IterationCap(self.n_w, self._g_sym.numel(), self._p_sym.numel())
-        common = dict(_BASE_IPOPT, max_iter=pp.max_iter, tol=pp.tol)
+        # IPOPT's own cap is the largest of the per-solve caps; IterationCap sets each solve's.
+        common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol)
         opts = {"ipopt": common, "print_time": False, "error_on_fail": False, "iteration_callback": self._cap}
         self._cold = ca.nlpsol("cold", "ipopt", nlp, opts)
         warm_ipopt = dict(common, warm_start_init_point="yes", mu_init=1e-4, warm_start_bound_push=1e-6,
