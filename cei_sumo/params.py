@@ -167,12 +167,27 @@ class PlannerParams:
     """Solve every initial guess and keep the lowest-cost acceptable plan (slower), instead of
     the first converged acceptable one in the order: continued plan, then the tactical
     guesses from the least to the most risky roll-out."""
+    warm_start_primal: bool = False
+    """Start IPOPT at an initial guess that has no multipliers (the tactical guesses, a
+    continued plan whose solve is too old) as a warm start with zero multipliers
+    (``mu_init = 1e-4``, bound pushes 1e-6) rather than IPOPT's cold start. Off: replaying 119
+    recorded replans it saved iterations (median 9 -> 8) and converged more often (95 -> 97),
+    but in closed loop (9 conditions x 6 seeds) the plans left their tactical guesses more
+    often: merged first 0.28 -> 0.57, 3 collisions instead of 0, emergency plans in 15 runs
+    instead of 3. The outcome depends on which local optimum the solver reaches."""
     replan_at_plan_end: bool = True
     """Also replan once the last solved plan has been executed to its end (the whole horizon
     ``T`` has passed without a replan). The paper replans only on risk, and "continuing" a plan
     means holding speed and lateral position; without this rule a driver whose plan ended in a
     standstill (an emergency brake in the merge lane, boundary risk 0.38 < rho at y = 268 m)
     stayed stopped for the rest of the run (1 of 9 runs at gap 40 m / dv 40 km/h, seed 0)."""
+    unconverged_plan_s: float = 1.0
+    """With ``replan_at_plan_end``: a plan the evaluator accepted from an *unconverged* solve
+    (typically the retry after an emergency plan, 8 iterations from the emergency roll-out) is
+    executed for this long, then replaced by a normal replan, s. In the 900-run experiment such
+    a plan (an emergency brake to a standstill, accepted because standing still is safe) was
+    otherwise kept for the whole 7 s horizon: 17 of 900 merging drivers stopped in the merge
+    lane and never merged before the run ended."""
     retry_delay_s: float = 0.0
     """Minimum time between two failed replans (0 = off, the paper's rule)."""
 

@@ -2,8 +2,10 @@
 
 SLOW (~10 s per condition, SUMO via libsumo): ``pytest -m slow tests/test_behaviour.py -s``.
 
-For each of the 9 conditions (initial gap 20/30/40 m x speed difference 20/30/40 km/h), one run
-with seed ``SEED`` and the paper's mean thresholds (rho_merge 0.625, rho_through 0.65):
+For each of the 9 conditions (initial gap 20/30/40 m x speed difference 20/30/40 km/h), and for
+conditions the paper did not test (``OFF_PAPER``: smaller and larger gaps, no and larger speed
+differences), one run with seed ``SEED`` and the paper's mean thresholds (rho_merge 0.625,
+rho_through 0.65):
 
 - the merging vehicle changes lanes before the end of the merge lane (``merged`` and
   ``y_at_crossing_m < 300``);
@@ -11,6 +13,10 @@ with seed ``SEED`` and the paper's mean thresholds (rho_merge 0.625, rho_through
 - no collision;
 - the merging vehicle's acceleration is piecewise constant (the paper's plans are held open
   loop between replans): fewer than 10 % of the steps change ``accel`` by more than 0.05 m/s^2.
+
+Across the 9 paper conditions, who goes first varies: both outcomes occur, and the merging
+vehicle goes first at least as often at the largest gap as at the smallest, and at the smallest
+speed difference as at the largest.
 
 Nothing here is tuned to pass: the test documents the behaviour. ``-s`` prints one line per
 condition (merged_first, headway, y at crossing, collision, replans, wall time).
@@ -21,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from functools import lru_cache
+
 from cei_sumo.simulation import RunConfig, run
 
 pytestmark = [pytest.mark.slow, pytest.mark.sumo]
@@ -30,6 +38,14 @@ GAPS_M = (20.0, 30.0, 40.0)
 DVS_KMH = (20.0, 30.0, 40.0)
 ACCEL_JUMP_MPS2 = 0.05
 MAX_JUMP_FRACTION = 0.10
+OFF_PAPER = ((10.0, 10.0), (15.0, 0.0), (50.0, 20.0), (60.0, 50.0), (25.0, 45.0))
+"""(gap m, dv km/h) outside the paper's grid."""
+
+
+@lru_cache(maxsize=None)
+def seeded_run(gap: float, dv: float):
+    result = run(RunConfig(gap_m=gap, dv_kmh=dv, seed=SEED))
+    return result.summary, accel_jump_fraction(result.trace)
 
 
 def accel_jump_fraction(trace) -> float:
@@ -49,12 +65,8 @@ def describe(gap, dv, s, jumps) -> str:
             f"accel jumps {100 * jumps:.1f}% wall {s['wall_time_s']:.1f} s")
 
 
-@pytest.mark.parametrize("dv", DVS_KMH)
-@pytest.mark.parametrize("gap", GAPS_M)
-def test_paper_behaviour(gap, dv):
-    result = run(RunConfig(gap_m=gap, dv_kmh=dv, seed=SEED))
-    s = result.summary
-    jumps = accel_jump_fraction(result.trace)
+def check(gap: float, dv: float) -> None:
+    s, jumps = seeded_run(gap, dv)
     line = describe(gap, dv, s, jumps)
     print("\n" + line)
     failures = []
@@ -67,3 +79,23 @@ def test_paper_behaviour(gap, dv):
     if not jumps < MAX_JUMP_FRACTION:
         failures.append(f"merging accel not piecewise constant ({100 * jumps:.1f}% of steps jump)")
     assert not failures, f"{'; '.join(failures)}: {line}"
+
+
+@pytest.mark.parametrize("dv", DVS_KMH)
+@pytest.mark.parametrize("gap", GAPS_M)
+def test_paper_behaviour(gap, dv):
+    check(gap, dv)
+
+
+@pytest.mark.parametrize(("gap", "dv"), OFF_PAPER)
+def test_behaviour_in_conditions_the_paper_did_not_test(gap, dv):
+    check(gap, dv)
+
+
+def test_who_goes_first_varies_with_the_condition():
+    first = {(g, d): bool(seeded_run(g, d)[0]["merged_first"]) for g in GAPS_M for d in DVS_KMH}
+    assert set(first.values()) == {True, False}, first
+    by_gap = {g: sum(first[g, d] for d in DVS_KMH) for g in GAPS_M}
+    by_dv = {d: sum(first[g, d] for g in GAPS_M) for d in DVS_KMH}
+    assert by_gap[max(GAPS_M)] >= by_gap[min(GAPS_M)], by_gap
+    assert by_dv[min(DVS_KMH)] >= by_dv[max(DVS_KMH)], by_dv

@@ -324,3 +324,49 @@ def test_summary_counts_agree_with_the_trace(loops):
         assert 0 < s["solver_time_median_s"] <= s["solver_time_max_s"] <= sum(walls) + 1e-12
         if "solver_time_total_s" in s:
             assert s["solver_time_total_s"] == pytest.approx(sum(walls), rel=1e-9)
+
+
+# -- when the plan runs out ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("replan_at_plan_end", [True, False])
+def test_a_plan_executed_to_its_horizon_end_is_replaced_only_with_replan_at_plan_end(planners, replan_at_plan_end):
+    """No risk anywhere: the first step plans; then the plan is continued; once all N steps of
+    the solved plan have been executed, ``replan_at_plan_end`` replans (reason ``plan_end``)."""
+    base = DriverParams(rho=0.65, communication=NOISE_FREE)
+    params = DriverParams(rho=0.65, communication=NOISE_FREE,
+                          planner=type(base.planner)(replan_at_plan_end=replan_at_plan_end))
+    own = np.array([0.0, 100.0, ALONG, VD])
+    other = np.array([LW, 20.0, ALONG, 19.5])  # merging vehicle far behind, slower: no conflict
+    driver = CEIDriver(params, np.random.default_rng(0), other[3], planner=planners["through"])
+    reasons = []
+    for _ in range(N + 2):
+        u = driver.step(own, other, 0.0)
+        reasons.append(driver.trace()["replan_reason"])
+        own = vehicle.step(own, u, VEH)
+        other = vehicle.step(other, np.zeros(3), VEH)
+    assert reasons[0] == "first"
+    assert set(reasons[1:N]) == {""}  # continued while the solved plan lasts (steps 0..N-1)
+    assert reasons[N] == ("plan_end" if replan_at_plan_end else "")
+
+
+def test_the_first_plan_has_its_own_iteration_cap(planners, monkeypatch):
+    """The very first solve of a driver is capped at ``first_max_iter``, later ones at ``max_iter``."""
+    caps = []
+    solve = Planner.solve
+
+    def recording(self, p, x0, w0, lam=None, max_iter=None):
+        caps.append(max_iter)
+        return solve(self, p, x0, w0, lam, max_iter)
+
+    monkeypatch.setattr(Planner, "solve", recording)
+    params = DriverParams(rho=0.65, communication=NOISE_FREE)
+    own = np.array([0.0, 100.0, ALONG, VD])
+    other = np.array([LW, 20.0, ALONG, 19.5])
+    driver = CEIDriver(params, np.random.default_rng(0), other[3], planner=planners["through"])
+    driver.step(own, other, 0.0)
+    assert caps and set(caps) == {params.planner.first_max_iter}
+    caps.clear()
+    driver._steps_since_solve = N  # force the plan-end replan on the next step
+    driver.step(vehicle.step(own, driver.plan_inputs[0], VEH), other, 0.0)
+    assert caps and set(caps) == {params.planner.max_iter}

@@ -8,7 +8,8 @@ The satisficing loop of the paper's section II-A and SPEC section 6, one call of
 3. **evaluate** the continued plan (its remaining inputs, the tail extended with "hold speed,
    hold lateral position") against the belief (eqs. 8-10, :mod:`.risk`);
 4. **replan** if any risk part exceeds ``rho`` (and on the first step, on the step after
-   an emergency plan, and once the last solved plan has run its whole horizon:
+   an emergency plan, and once the last solved plan has run out: its whole horizon, or
+   ``unconverged_plan_s`` for a plan the evaluator accepted from an unconverged solve;
    ``replan_at_plan_end``; the trace's ``replan_reason`` says which): solve eq. (1) with every risk part ``<= 0.75 rho`` (``0.95 rho`` after an
    emergency). A solution is *accepted* when the evaluator, re-checking the plan as it will be
    executed (its inputs rolled out at 50 Hz by the simulator's own step), finds every part
@@ -77,6 +78,7 @@ class CEIDriver:
         self.emergency_last = False
         self._last_solution = None
         self._steps_since_solve = 0
+        self._plan_life_steps = self.n_points
         self._last_failed_replan_t = -math.inf
         self.t = 0.0
         self.replans = 0
@@ -176,7 +178,8 @@ class CEIDriver:
         plan as it will be executed. By default the first converged acceptable solution is
         taken (guesses in the order of :meth:`_guesses`); with ``best_of_guesses`` all guesses
         are solved and the lowest-cost acceptable one wins. Either way an acceptable but
-        unconverged solution is the fallback before the emergency plan.
+        unconverged solution is the fallback before the emergency plan; it is executed for
+        ``unconverged_plan_s`` only, then replaced by a normal replan.
         """
         pp = self.params.planner
         rho = self.params.rho
@@ -212,11 +215,14 @@ class CEIDriver:
         if best is None:
             self._emergency(own, belief)
             return sol.status, iterations  # the last solve's status
-        _, sol, states, label = best
+        (unconverged, _), sol, states, label = best
         self.plan_states, self.plan_inputs = states, sol.inputs
         self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])
         self._last_solution = sol
         self._steps_since_solve = 0
+        # how long this plan lasts before the plan-end replan (replan_at_plan_end)
+        hold_s = pp.unconverged_plan_s if unconverged else pp.horizon_s
+        self._plan_life_steps = min(self.n_points, max(1, int(round(hold_s / self.step_s))))
         self.emergency_last = False
         self._row["plan_guess"] = label
         return sol.status, iterations
@@ -273,7 +279,7 @@ class CEIDriver:
                 reason = "retry"
             elif max(risk) > self.params.rho:
                 reason = "risk"
-            elif self.params.planner.replan_at_plan_end and self._steps_since_solve >= self.n_points:
+            elif self.params.planner.replan_at_plan_end and self._steps_since_solve >= self._plan_life_steps:
                 reason = "plan_end"
             else:
                 reason = ""

@@ -295,6 +295,10 @@ class Planner:
     def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None, max_iter: int | None = None) -> PlanSolution:
         """One IPOPT solve from the guess ``w0`` (warm-started with multipliers ``lam = (lam_x, lam_g)``).
 
+        Without multipliers the guess is still warm-started (zero multipliers, small barrier
+        parameter, no bound push) when ``planner.warm_start_primal`` is set; otherwise IPOPT's
+        cold start pushes it into the interior first.
+
         ``max_iter`` caps this solve below the planner's ``max_iter`` (an iteration count,
         never a wall time: determinism).
         """
@@ -302,6 +306,8 @@ class Planner:
         self._cap.count = 0
         args = dict(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
         solver = self._cold
+        if lam is None and self.params.planner.warm_start_primal:
+            lam = (np.zeros(self.n_w), np.zeros(self._lbg.size))
         if lam is not None:
             args.update(lam_x0=lam[0], lam_g0=lam[1])
             solver = self._warm
