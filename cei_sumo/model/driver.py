@@ -261,6 +261,10 @@ class CEIDriver:
                      "noise_accel": obs.noise_accel, "replanned": False, "emergency": False,
                      "solver_status": "", "solver_iterations": 0, "solver_solves": 0, "solver_wall_s": 0.0,
                      "plan_guess": ""}
+        return self._satisfice(own, belief)
+
+    def _satisfice(self, own: np.ndarray, belief: Belief) -> np.ndarray:
+        """Steps 3-6 of the loop on a belief already formed (``self._row`` holds this step's row)."""
         if self.plan_states is not None:
             self._continue_plan(own)
             self._steps_since_solve += 1

@@ -134,23 +134,34 @@ class Planner:
     """The NLP of one driver, built once; :meth:`solve` re-solves it with new parameters."""
 
     @classmethod
-    def shared(cls, params: DriverParams, step_s: float = STEP_S) -> "Planner":
+    def shared(cls, params: DriverParams, step_s: float = STEP_S, n_others: int = 1) -> "Planner":
         """A planner for these parameters, built once per process and then reused.
 
         The NLP does not depend on ``rho`` (the bound is a parameter of each solve), so
         drivers that differ only in their risk threshold share one build. A planner keeps no
         state between solves that affects results (warm starts are passed in by the
-        driver), so reuse does not change any run's outcome.
+        driver), so reuse does not change any run's outcome. ``n_others``: see :meth:`__init__`.
         """
-        key = (replace(params, rho=0.0), step_s)
+        key = (replace(params, rho=0.0), step_s, n_others)
         planner = _SHARED.get(key)
         if planner is None:
-            planner = _SHARED[key] = cls(params, step_s)
+            planner = _SHARED[key] = cls(params, step_s, n_others)
         return planner
 
-    def __init__(self, params: DriverParams, step_s: float = STEP_S):
+    def __init__(self, params: DriverParams, step_s: float = STEP_S, n_others: int = 1):
+        """``n_others``: number of other-vehicle slots ``K`` of the NLP (fixed when it is built).
+
+        ``K = 1`` is the paper's two-driver problem, unchanged. With ``K > 1`` every extra slot
+        adds its own belief parameters (``mu``, ``sigma``, two lane weights, after the
+        steering history in the parameter vector) and one collision row per plan point (on the
+        sum over its two lanes, as for slot 0); a slot given ``gamma = 0`` is inactive (its row
+        is ``-bound <= 0``), so a varying number of others up to ``K`` never rebuilds the NLP.
+        """
+        if int(n_others) < 1:
+            raise ValueError(f"n_others: expected an integer >= 1, got {n_others!r}")
         self.params = params
         self.step_s = step_s
+        self.n_others = int(n_others)
         pp = params.planner
         self.n_points = int(round(pp.horizon_s / step_s))
         self.block_steps = max(1, int(round(pp.block_s / step_s)))
@@ -196,6 +207,10 @@ class Planner:
         # never judged riskier by the evaluator, and the NLP has 3N instead of 4N risk rows
         # (in practice one lane's term is ~0 at every point: f_lat of the other lane).
         g_risk = ca.vertcat(r_col_t + r_col_m - bound, r_bound - bound, r_cross - bound)
+        extra_p = []
+        if self.n_others > 1:
+            g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
+            g_risk = ca.vertcat(g_risk, g_extra)
 
         v, th = X[3, :], X[2, :]
         cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th - p.desired_heading_rad) ** 2)
@@ -208,7 +223,7 @@ class Planner:
         cost += w.accel_brake_overlap * ca.sum2(U[0, :] * U[1, :])
 
         self._w_sym = ca.vertcat(ca.vec(U), ca.vec(X))
-        self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist)
+        self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
         self._g_sym = ca.vertcat(ca.vec(g_dyn), ca.vec(g_risk.T))
         self.n_w = self._w_sym.numel()
         # State bounds keep IPOPT's steps on a plausible road (the risks are the model's
@@ -239,6 +254,26 @@ class Planner:
                           warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6)
         self._warm = ca.nlpsol("warm", "ipopt", nlp, dict(opts, ipopt=warm_ipopt))
 
+    def _extra_collision_rows(self, xp_, yp_, bound):
+        """Collision rows ``(K-1, N)`` of the slots 1..K-1 and their parameter vectors.
+
+        Per slot (as slot 0): ``r_col,through + r_col,merge - bound <= 0`` at every point; the
+        parameters of a slot are ``mu, sigma, gamma_through, gamma_merge`` (``N`` each).
+        """
+        veh, track, N = self.params.vehicle, self.params.track, self.n_points
+        lanes = track.lane_centres_m
+        rows, params = [], []
+        for k in range(1, self.n_others):
+            mu_k = ca.SX.sym(f"mu_{k}", 1, N)
+            sigma_k = ca.SX.sym(f"sigma_{k}", 1, N)
+            gt_k = ca.SX.sym(f"g_through_{k}", 1, N)
+            gm_k = ca.SX.sym(f"g_merge_{k}", 1, N)
+            r_t = collision_risk(xp_, yp_, mu_k, sigma_k, gt_k, lanes[0], veh, track, CASADI)
+            r_m = collision_risk(xp_, yp_, mu_k, sigma_k, gm_k, lanes[1], veh, track, CASADI)
+            rows.append(r_t + r_m - bound)
+            params += [mu_k.T, sigma_k.T, gt_k.T, gm_k.T]
+        return ca.vertcat(*rows), params
+
     # -- packing -----------------------------------------------------------------------------
 
     def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
@@ -255,7 +290,35 @@ class Planner:
         return states, inputs
 
     def parameters(self, x0, mu, sigma, gamma, bound, phi_hist) -> np.ndarray:
+        """The NLP's parameter vector.
+
+        One other vehicle: ``mu``, ``sigma`` of shape ``(N,)``, ``gamma`` ``(N, 2)``. With
+        ``n_others = K > 1``: ``mu``, ``sigma`` ``(K, N)`` and ``gamma`` ``(K, N, 2)``, one row
+        per slot (an inactive slot has ``gamma = 0``); a single other is also accepted there
+        and fills slot 0, the other slots inactive.
+        """
+        if self.n_others > 1 or np.ndim(mu) == 2:
+            return self._slot_parameters(x0, mu, sigma, gamma, bound, phi_hist)
         return np.concatenate([x0, mu, sigma, gamma[:, 0], gamma[:, 1], [bound], phi_hist])
+
+    def _slot_parameters(self, x0, mu, sigma, gamma, bound, phi_hist) -> np.ndarray:
+        K, N = self.n_others, self.n_points
+        mu = np.asarray(mu, dtype=float).reshape(-1, N)
+        sigma = np.asarray(sigma, dtype=float).reshape(-1, N)
+        gamma = np.asarray(gamma, dtype=float).reshape(-1, N, 2)
+        if mu.shape[0] > K:
+            raise ValueError(f"mu: expected at most {K} other-vehicle slots, got {mu.shape[0]}")
+        n = mu.shape[0]
+        if n == 0:
+            raise ValueError("mu: expected at least one other-vehicle slot (inactive ones with gamma = 0)")
+        if n < K:  # inactive slots: gamma 0, a harmless mean far behind and the same spread
+            mu = np.vstack([mu, np.full((K - n, N), float(x0[1]) - 1.0e4)])
+            sigma = np.vstack([sigma, np.repeat(sigma[:1], K - n, axis=0)])
+            gamma = np.concatenate([gamma, np.zeros((K - n, N, 2))])
+        parts = [x0, mu[0], sigma[0], gamma[0, :, 0], gamma[0, :, 1], [bound], phi_hist]
+        for k in range(1, K):
+            parts += [mu[k], sigma[k], gamma[k, :, 0], gamma[k, :, 1]]
+        return np.concatenate(parts)
 
     def shift_multipliers(self, solution: PlanSolution, steps: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """A solution's multipliers ``(lam_x, lam_g)``, moved ``steps`` plan points earlier.
