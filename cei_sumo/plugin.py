@@ -47,14 +47,15 @@ simply not called any more. A vehicle is handed back (:class:`HandBack`) when
 2. it has **no conflict left**: its perceived risk has been ``<= rho`` with its plan continued
    (no replan, no emergency plan) for ``calm_steps`` steps;
 3. SUMO's model can **continue smoothly**: the car-following speed SUMO would choose behind the
-   current leader (``vehicle.getFollowSpeed``) needs no more than the vehicle's comfortable
-   deceleration.
+   current leader (``vehicle.getFollowSpeed``) is at most ``max_sumo_decel_mps2 * dt`` below
+   the current speed (SUMO would not brake hard at once).
 
 It is also handed back, whatever its state, when its front comes within ``end_margin_m`` of the
 end of the straight through road (``reason = "end_of_road"``), and on :meth:`CEIPlugin.detach`
 (``reason = "detach"``). A vehicle that leaves the simulation while driven is dropped
-(``reason = "left"``). :meth:`CEIPlugin.detach` is also called by ``traci.close()`` when the
-plugin is a step listener, so no vehicle is left half-controlled.
+(``reason = "left"``). With ``traci`` (socket), ``traci.close()`` detaches a plugin registered as
+a step listener; ``libsumo.close()`` does not call listeners: call :meth:`CEIPlugin.detach`
+before closing a simulation you want to inspect (after ``close`` there are no vehicles left).
 
 Per driven vehicle a :class:`MergeRecord` keeps the take-over, the lane crossing (gaps to the
 through-lane leader and follower), aborts, replans, emergency plans, solver times, the hand-back
@@ -91,6 +92,9 @@ class HandBack:
     """Largest heading deviation from the road direction, rad."""
     calm_steps: int = 25
     """Steps with the plan continued and the perceived risk ``<= rho`` (0.5 s at 50 Hz)."""
+    max_sumo_decel_mps2: float = 2.0
+    """SUMO's car-following speed behind the current leader may be at most this much below the
+    current speed per second (else the hand-back waits: SUMO would brake at once), m/s^2."""
     end_margin_m: float = 10.0
     """Hand back unconditionally when the front is this close to the end of the through road, m."""
 
@@ -271,8 +275,9 @@ class CEIPlugin:
                     plugin.step()
                     return True
 
-                def cleanUp(self):
+                def cleanUp(self):  # traci.close() removes listeners (libsumo.close() does not)
                     if plugin.api is not None:
+                        plugin._listener_id = None  # being removed already
                         plugin.detach()
 
             self._listener = _Listener()
@@ -508,7 +513,7 @@ class CEIPlugin:
             return True
         lid, gap = leader
         v_follow = veh.getFollowSpeed(vid, v, gap, veh.getSpeed(lid), veh.getDecel(lid), lid)
-        return v_follow >= v - veh.getDecel(vid) * self.bridge.step_s
+        return v_follow >= v - self.hand_back_rule.max_sumo_decel_mps2 * self.bridge.step_s
 
     def _restore(self, vid: str, saved: dict) -> None:
         veh = self.api.vehicle

@@ -195,12 +195,30 @@ def _find_merge_edge(path: Path, net: Any) -> Any:
     if not candidates:
         raise NetworkError(
             f"{path}: no merge lane found (expected a 2-lane edge whose right lane ends "
-            "while its left lane continues onto a following edge)"
+            f"while its left lane continues onto a following edge){_no_merge_hint(net)}"
         )
     if len(candidates) > 1:
         ids = ", ".join(sorted(e.getID() for e in candidates))
         raise NetworkError(f"{path}: several candidate merge edges ({ids}); expected exactly one")
     return candidates[0]
+
+
+def _no_merge_hint(net: Any) -> str:
+    """What the network has instead of a merge lane, for the error message ('' if nothing useful)."""
+    for edge in net.getEdges(withInternal=False):
+        if edge.getFunction() != "":
+            continue
+        feeders = sorted({c.getFrom().getID() for lane in edge.getLanes() for c in lane.getIncomingConnections()
+                          if c.getFrom().getFunction() == ""})
+        if len(feeders) >= 2 and len(edge.getLanes()) == 1:
+            return (f"; edges {' and '.join(feeders)} join edge {edge.getID()} at node "
+                    f"{edge.getFromNode().getID()} without an acceleration lane: vehicles on different edges "
+                    "cannot change lanes into each other, so model the acceleration lane as the right lane "
+                    "of a 2-lane edge that the ramp feeds (see networks/onramp)")
+    counts = sorted({len(e.getLanes()) for e in net.getEdges(withInternal=False) if e.getFunction() == ""})
+    if counts and max(counts) > 2:
+        return f"; the network's edges have {', '.join(map(str, counts))} lanes (the CEI merge frame has two)"
+    return ""
 
 
 def _follow_through_road(path: Path, through_lane: Any) -> list[Any]:

@@ -1,0 +1,136 @@
+"""The CEI plugin in a user's own libsumo loop (real SUMO, no mocks): take-over in the merge
+area, hand-back with restored modes and without a jump, detach, the on-ramp network.
+
+Each test starts its own short simulation on ``networks/onramp`` with a hand-written route file
+(the user's side) and closes it in ``finally`` (libsumo holds one simulation per process).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cei_sumo.plugin import CEIPlugin, select_others
+from cei_sumo.sumo.bridge import sumo_binary
+
+pytestmark = pytest.mark.sumo
+
+ONRAMP = Path(__file__).resolve().parents[1] / "networks" / "onramp" / "onramp.net.xml"
+DEFAULT_LC_MODE, DEFAULT_SPEED_MODE = 1621, 31
+
+ROUTES = """<routes>
+  <vType id="car" length="4.4" width="1.8" minGap="2.5" accel="2.6" decel="4.5" sigma="0"/>
+  <vType id="cei" length="4.4" width="1.8" minGap="2.5" accel="1.5" decel="4.5" sigma="0"/>
+  <route id="main" edges="up acc down"/>
+  <route id="onramp" edges="ramp acc down"/>
+{vehicles}
+</routes>
+"""
+VEHICLES = [  # (depart, xml); SUMO wants a route file's departures sorted
+    (0.0, '<vehicle id="t0" type="car" route="main" depart="0" departSpeed="27"/>'),
+    (4.0, '<vehicle id="t1" type="car" route="main" depart="4" departSpeed="27"/>'),
+]
+
+
+def start(tmp_path: Path, depart: float = 3.0):
+    import libsumo
+
+    routes = tmp_path / "user.rou.xml"
+    m = (depart, f'<vehicle id="m" type="cei" route="onramp" depart="{depart}" departSpeed="20" departPos="150"/>')
+    routes.write_text(ROUTES.format(vehicles="\n".join(x for _, x in sorted(VEHICLES + [m], key=lambda v: v[0]))))
+    libsumo.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(routes), "--step-length", "0.02",
+                   "--collision.action", "warn", "--no-step-log", "true", "--no-warnings", "true"])
+    return libsumo
+
+
+def test_take_over_on_the_acceleration_lane_and_smooth_hand_back(tmp_path):
+    traci = start(tmp_path)
+    try:
+        cei = CEIPlugin(vtypes=["cei"]).attach(traci, listen=True)
+        modes_while_driven, speeds = [], []
+        while traci.simulation.getTime() < 30.0 and "m" not in cei.records or "m" in cei.driven:
+            traci.simulationStep()
+            if "m" in cei.driven:
+                modes_while_driven.append((traci.vehicle.getLaneChangeMode("m"), traci.vehicle.getSpeedMode("m")))
+        rec = cei.records["m"]
+        for _ in range(50):  # one second under SUMO's model after the hand-back
+            traci.simulationStep()
+            speeds.append(traci.vehicle.getSpeed("m"))
+        assert rec.role == "merge" and rec.take_over_y_m >= 0.0
+        assert rec.hand_back_reason == "merged"
+        assert set(modes_while_driven) == {(0, 0)}
+        assert (traci.vehicle.getLaneChangeMode("m"), traci.vehicle.getSpeedMode("m")) == (DEFAULT_LC_MODE,
+                                                                                          DEFAULT_SPEED_MODE)
+        assert traci.vehicle.getRoadID("m") in ("acc", "down") and traci.vehicle.getLaneIndex("m") in (0, 1)
+        assert not math.isnan(rec.crossing_y_m) and rec.aborts == 0 and not rec.collision_with
+        # continuity: one step after the hand-back SUMO's pose is the extrapolated one, speed as before
+        assert rec.jump_position_m < 0.05, rec
+        assert abs(rec.jump_lateral_m) < 0.05, rec
+        assert abs(rec.jump_speed_mps) <= 2.0 * 0.02 + 1e-6, rec
+        assert np.all(np.abs(np.diff(speeds)) <= 2.6 * 0.02 + 1e-6)  # then SUMO's own accel limit
+        cei.detach()
+    finally:
+        traci.close()
+
+
+def test_detach_mid_merge_hands_the_vehicle_back(tmp_path):
+    traci = start(tmp_path)
+    try:
+        cei = CEIPlugin(vtypes=["cei"], highlight=(255, 0, 0, 255)).attach(traci)
+        colour = None
+        while "m" not in cei.driven:
+            traci.simulationStep()
+            if colour is None and "m" in traci.vehicle.getIDList():
+                colour = traci.vehicle.getColor("m")
+            cei.step()
+        for _ in range(10):
+            traci.simulationStep()
+            cei.step()
+        assert traci.vehicle.getSpeedMode("m") == 0 and traci.vehicle.getColor("m") == (255, 0, 0, 255)
+        cei.detach()
+        assert not cei.driven and cei.records["m"].hand_back_reason == "detach"
+        assert traci.vehicle.getLaneChangeMode("m") == DEFAULT_LC_MODE
+        assert traci.vehicle.getSpeedMode("m") == DEFAULT_SPEED_MODE
+        assert traci.vehicle.getColor("m") == colour
+        v0 = traci.vehicle.getSpeed("m")
+        traci.simulationStep()
+        assert abs(traci.vehicle.getSpeed("m") - v0) < 0.1
+        with pytest.raises(RuntimeError):
+            cei.step()
+    finally:
+        traci.close()
+
+
+def test_detach_before_take_over_restores_an_armed_vehicle(tmp_path):
+    traci = start(tmp_path, depart=0.0)
+    try:
+        cei = CEIPlugin(ids=["m"], take_over_y_m=250.0).attach(traci)
+        for _ in range(100):  # on the ramp: armed (no lane changes), not yet driven
+            traci.simulationStep()
+            cei.step()
+        assert "m" not in cei.driven and traci.vehicle.getLaneChangeMode("m") == 0
+        cei.detach()
+        assert traci.vehicle.getLaneChangeMode("m") == DEFAULT_LC_MODE
+    finally:
+        traci.close()
+
+
+def test_select_others_picks_leader_follower_and_merge_lane_neighbour():
+    own = np.array([3.5, 100.0, math.pi / 2, 20.0])
+    states = {
+        "lead_far": np.array([0.0, 170.0, 0, 0]), "lead": np.array([0.0, 130.0, 0, 0]),
+        "foll": np.array([0.1, 60.0, 0, 0]), "foll_far": np.array([0.0, 20.0, 0, 0]),
+        "beside": np.array([3.4, 96.0, 0, 0]), "ramp": np.array([25.0, 99.0, 0, 0]),
+        "gone": np.array([0.0, 400.0, 0, 0]),
+    }
+    assert select_others("me", own, states, 3.5, 3, 120.0) == ["lead", "foll", "beside"]
+    assert select_others("me", own, states, 3.5, 4, 120.0) == ["lead", "foll", "beside", "lead_far"]
+    assert select_others("me", own, {"me": own}, 3.5, 3, 120.0) == []
+
+
+def test_plugin_needs_a_selection():
+    with pytest.raises(ValueError, match="ids and/or vTypes"):
+        CEIPlugin()
