@@ -1,4 +1,4 @@
-"""Command line: ``cei-sumo run | batch | report | net build``.
+"""Command line: ``cei-sumo run | batch | traffic | report | net build``.
 
 Bad input (a value out of range, a missing or malformed file, a network without a merge
 lane) prints one line naming what is wrong and exits with code 2; ``--debug`` shows the
@@ -69,6 +69,18 @@ def _net_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _traffic(args: argparse.Namespace) -> int:
+    from .traffic import describe, load_traffic, run_traffic
+
+    if not Path(args.scenario).is_file():
+        raise InputError(f"{args.scenario}: no such traffic scenario file")
+    config = load_traffic(args.scenario)
+    summary = run_traffic(config, args.out, use_cei=not args.no_cei, gui=args.gui)
+    print(describe(summary))
+    print(f"wrote {Path(args.out) / 'summary.json'} and {Path(args.out) / 'merges.parquet'}")
+    return 0
+
+
 def _batch(args: argparse.Namespace) -> int:
     from .batch import main as batch_main
 
@@ -130,6 +142,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--limit", type=int, default=None, help="run only the first N runs of the expansion")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_batch)
+
+    tr = sub.add_parser("traffic", help="background traffic with CEI-driven merging vehicles (flow metrics)")
+    tr.add_argument("scenario", help="traffic scenario TOML file (e.g. scenarios/traffic.toml)")
+    tr.add_argument("--out", default="results/traffic", help="output folder (default results/traffic)")
+    tr.add_argument("--no-cei", action="store_true", help="leave the cei vehicles to SUMO's lane-change model")
+    tr.add_argument("--gui", action="store_true", help="watch in sumo-gui (through TraCI)")
+    tr.set_defaults(func=_traffic)
 
     rep = sub.add_parser("report", help="figures, regressions and the paper's numbers from batch results")
     rep.add_argument("results", nargs="+", help="batch results folder(s) with summary.parquet; several are "

@@ -48,7 +48,9 @@ simply not called any more. A vehicle is handed back (:class:`HandBack`) when
    (no replan, no emergency plan) for ``calm_steps`` steps;
 3. SUMO's model can **continue smoothly**: the car-following speed SUMO would choose behind the
    current leader (``vehicle.getFollowSpeed``) is at most ``max_sumo_decel_mps2 * dt`` below
-   the current speed (SUMO would not brake hard at once).
+   the current speed, and the speed is not above the vehicle's own SUMO maximum
+   (``getMaxSpeed``, ``getAllowedSpeed``: give the vType ``speedFactor = 1`` and a ``maxSpeed``
+   at or above the drivers' desired speed, else SUMO brakes down to it after the hand-back).
 
 It is also handed back, whatever its state, when its front comes within ``end_margin_m`` of the
 end of the straight through road (``reason = "end_of_road"``), and on :meth:`CEIPlugin.detach`
@@ -508,12 +510,15 @@ class CEIPlugin:
         """SUMO's car-following speed behind the current leader needs at most comfortable braking."""
         veh = self.api.vehicle
         vid, v = d.vehicle_id, float(d.state[3])
+        slack = self.hand_back_rule.max_sumo_decel_mps2 * self.bridge.step_s
+        if v > min(veh.getMaxSpeed(vid), veh.getAllowedSpeed(vid)) + slack:
+            return False  # SUMO would brake at once down to the vehicle's own maximum speed
         leader = veh.getLeader(vid, 200.0)
         if not leader or not leader[0]:
             return True
         lid, gap = leader
         v_follow = veh.getFollowSpeed(vid, v, gap, veh.getSpeed(lid), veh.getDecel(lid), lid)
-        return v_follow >= v - self.hand_back_rule.max_sumo_decel_mps2 * self.bridge.step_s
+        return v_follow >= v - slack
 
     def _restore(self, vid: str, saved: dict) -> None:
         veh = self.api.vehicle

@@ -1,0 +1,277 @@
+"""Background traffic: SUMO-driven through and ramp flows with CEI-driven merging vehicles.
+
+``cei-sumo traffic scenarios/traffic.toml --out results/traffic [--no-cei] [--gui]``
+
+A traffic scenario (TOML; every key optional, defaults below) says::
+
+    network = "../networks/onramp/onramp.net.xml"  # relative to the scenario file
+    duration_s = 330.0        # simulated time
+    warmup_s = 30.0           # flow metrics count vehicles entering the merge area after this
+    seed = 0
+    lane_change_model = "LC2013"   # SUMO's model of every SUMO-driven vehicle ("SL2015")
+    [flows]
+    through_veh_per_h = 1800  # on the through road, evenly spaced
+    ramp_veh_per_h = 600      # on the ramp, evenly spaced
+    cei_every = 10            # every n-th ramp vehicle has vType "cei" (0: none)
+    [vtype]                   # SUMO vType attributes of all vehicles (cei ones keep 4.4 x 1.8 m)
+    sigma = 0.5
+    [cei]                     # CEIPlugin options: max_others, take_over_y_m, perception_range_m
+
+The ramp vehicles of vType ``cei`` are driven by :class:`~cei_sumo.plugin.CEIPlugin`
+(attached as a step listener, exactly as a user would); with ``--no-cei`` the same vehicles
+are left to SUMO's ``lane_change_model``, so the two runs compare CEI merging with SUMO's at
+the traffic level. Everything is deterministic for a seed (evenly spaced departures, SUMO's
+``--seed``, the plugin's seeded drivers).
+
+The summary (``summary.json``) holds per merge the plugin's :class:`~cei_sumo.plugin.MergeRecord`
+(``merges.parquet``, one row per CEI vehicle) and the flow over the merge area, the merge edge
+from ``y = 0`` to the end of the merge lane (``l_ml`` m), for vehicles entering it after the
+warm-up and leaving it before the end:
+
+- ``throughput_veh_per_h``: vehicles leaving the merge area per hour (after the warm-up);
+- ``mean_speed_mps``: space-mean speed, ``n l_ml / sum(travel times)``;
+- ``mean_delay_s``: mean travel time minus ``l_ml / v_ref``, ``v_ref`` = the desired speed
+  (27.8 m/s): the time lost against crossing the merge area at 100 km/h;
+- the same per class (``through_`` / ``ramp_``), SUMO's collisions and teleports, and the
+  run's speed: ``steps_per_s``, ``real_time_factor`` (planner build time excluded, reported
+  as ``planner_build_s``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .params import DESIRED_SPEED_MPS, STEP_S
+from .sumo import baseline
+from .sumo.bridge import sumo_binary
+from .sumo.network import default_network, read_merge_network
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """A traffic scenario; see the module docstring."""
+
+    network: str = str(default_network().parents[1] / "onramp" / "onramp.net.xml")
+    duration_s: float = 330.0
+    warmup_s: float = 30.0
+    seed: int = 0
+    step_s: float = STEP_S
+    lane_change_model: str = "LC2013"
+    through_veh_per_h: float = 1800.0
+    ramp_veh_per_h: float = 600.0
+    cei_every: int = 10
+    vtype: tuple = (("sigma", 0.5),)
+    cei: tuple = ()
+    through_route: tuple = ("up", "acc", "down")
+    ramp_route: tuple = ("ramp", "acc", "down")
+
+    def validate(self) -> None:
+        checks = [
+            ("duration_s", self.duration_s > 0, "a duration > 0 s"),
+            ("warmup_s", 0 <= self.warmup_s < self.duration_s, "a warm-up in [0, duration_s) s"),
+            ("lane_change_model", self.lane_change_model in ("LC2013", "SL2015"), "LC2013 or SL2015"),
+            ("through_veh_per_h", self.through_veh_per_h >= 0, "a flow >= 0 veh/h"),
+            ("ramp_veh_per_h", self.ramp_veh_per_h >= 0, "a flow >= 0 veh/h"),
+            ("cei_every", isinstance(self.cei_every, int) and self.cei_every >= 0, "an integer >= 0"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
+        unknown = set(dict(self.cei)) - {"max_others", "take_over_y_m", "perception_range_m", "seed"}
+        if unknown:
+            raise ValueError(f"cei: unknown option(s) {sorted(unknown)} (expected max_others, take_over_y_m, "
+                             "perception_range_m)")
+
+
+def load_traffic(path: str | Path) -> TrafficConfig:
+    """Parse a traffic scenario file (module docstring); relative networks are relative to it."""
+    path = Path(path)
+    data = tomllib.loads(path.read_text())
+    known = {"network", "duration_s", "warmup_s", "seed", "lane_change_model", "flows", "vtype", "cei", "routes"}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} (expected {sorted(known)})")
+    kw = {k: data[k] for k in ("duration_s", "warmup_s", "seed", "lane_change_model") if k in data}
+    if "network" in data:
+        kw["network"] = str((path.parent / data["network"]).resolve())
+    flows = data.get("flows", {})
+    for k in ("through_veh_per_h", "ramp_veh_per_h", "cei_every"):
+        if k in flows:
+            kw[k] = flows[k]
+    if "routes" in data:
+        kw["through_route"] = tuple(data["routes"].get("through", TrafficConfig.through_route))
+        kw["ramp_route"] = tuple(data["routes"].get("ramp", TrafficConfig.ramp_route))
+    kw["vtype"] = tuple(sorted(data.get("vtype", {"sigma": 0.5}).items()))
+    kw["cei"] = tuple(sorted(data.get("cei", {}).items()))
+    config = TrafficConfig(**kw)
+    config.validate()
+    return config
+
+
+def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float) -> np.ndarray:
+    if rate_veh_per_h <= 0:
+        return np.zeros(0)
+    return np.arange(offset_s, duration_s, 3600.0 / rate_veh_per_h)
+
+
+def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
+    """The route file: two vTypes (``car``, ``cei``) and evenly spaced vehicles, sorted by depart."""
+    vt = baseline.validate_vtype(dict(config.vtype), where="vtype")
+    common = {"laneChangeModel": config.lane_change_model, **vt}
+    attrs = lambda d: " ".join(f'{k}="{v}"' for k, v in d.items())  # noqa: E731
+    car = {"id": "car", "length": 4.4, "width": 1.8, **common}
+    # the CEI model's geometry and limits, and SUMO's desired speed = the model's (so that SUMO's
+    # car following neither brakes nor accelerates away from it at the hand-back)
+    cei = {"id": "cei", **common, "length": 4.4, "width": 1.8, "accel": 1.5, "decel": 6.0, "color": "255,140,0",
+           "speedFactor": 1.0, "maxSpeed": DESIRED_SPEED_MPS}
+    events = [(t, f'<vehicle id="through.{i}" type="car" route="through" depart="{t:.2f}" departLane="best" '
+                  'departSpeed="max"/>') for i, t in enumerate(_departures(config.through_veh_per_h, config.duration_s, 0.0))]
+    n_cei = 0
+    for i, t in enumerate(_departures(config.ramp_veh_per_h, config.duration_s, 1.0)):
+        is_cei = config.cei_every > 0 and i % config.cei_every == config.cei_every - 1
+        n_cei += is_cei
+        kind = "cei" if is_cei else "car"
+        events.append((t, f'<vehicle id="ramp.{i}{".cei" if is_cei else ""}" type="{kind}" route="ramp" '
+                          f'depart="{t:.2f}" departSpeed="max"/>'))
+    events.sort(key=lambda e: e[0])
+    text = ["<routes>", f"    <vType {attrs(car)}/>", f"    <vType {attrs(cei)}/>",
+            f'    <route id="through" edges="{" ".join(config.through_route)}"/>',
+            f'    <route id="ramp" edges="{" ".join(config.ramp_route)}"/>',
+            *("    " + e for _, e in events), "</routes>"]
+    path.write_text("\n".join(text) + "\n")
+    return path, n_cei
+
+
+@dataclass
+class FlowCounter:
+    """Entry and exit times of vehicles on the merge edge (the merge area)."""
+
+    edge_id: str
+    entered: dict = field(default_factory=dict)
+    left: dict = field(default_factory=dict)
+    _present: set = field(default_factory=set)
+
+    def update(self, api, t: float) -> None:
+        now = set(api.edge.getLastStepVehicleIDs(self.edge_id))
+        for vid in now - self._present:
+            self.entered.setdefault(vid, t)
+        for vid in self._present - now:
+            self.left.setdefault(vid, t)
+        self._present = now
+
+    def metrics(self, length_m: float, warmup_s: float, end_s: float, v_ref: float) -> dict:
+        out = {}
+        done = {v: (self.entered[v], self.left[v]) for v in self.left if v in self.entered and self.entered[v] >= warmup_s}
+        span_h = (end_s - warmup_s) / 3600.0
+        for cls, pred in (("", lambda v: True), ("through_", lambda v: v.startswith("through")),
+                          ("ramp_", lambda v: v.startswith("ramp"))):
+            tt = np.array([b - a for v, (a, b) in done.items() if pred(v)])
+            out[f"{cls}vehicles"] = int(tt.size)
+            out[f"{cls}throughput_veh_per_h"] = float(sum(1 for v in self.left if pred(v) and self.left[v] >= warmup_s) / span_h)
+            out[f"{cls}mean_speed_mps"] = float(tt.size * length_m / tt.sum()) if tt.size else math.nan
+            out[f"{cls}mean_delay_s"] = float((tt - length_m / v_ref).mean()) if tt.size else math.nan
+        return out
+
+
+def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_cei: bool = True,
+                gui: bool = False) -> dict:
+    """Run one traffic scenario; returns (and with ``out_dir`` writes) its summary."""
+    config.validate()
+    frame = read_merge_network(config.network)
+    out = Path(out_dir) if out_dir is not None else None
+    work = out or Path(__import__("tempfile").mkdtemp(prefix="cei-traffic-"))
+    work.mkdir(parents=True, exist_ok=True)
+    routes, n_cei = write_routes(config, work / "traffic.rou.xml")
+    cmd = [sumo_binary(gui), "-n", frame.net_file, "-r", str(routes), "--step-length", repr(config.step_s),
+           "--collision.action", "warn", "--seed", str(config.seed % 2**31), "--no-step-log", "true",
+           "--no-warnings", "true", "--end", repr(config.duration_s),
+           *baseline.sumo_options({config.lane_change_model})]
+    if gui:
+        import traci as api
+
+        api.start(cmd + ["--start", "--quit-on-end"])
+    else:
+        import libsumo as api
+
+        api.start(cmd)
+    plugin, build_s = None, 0.0
+    try:
+        if use_cei and n_cei:
+            from .plugin import CEIPlugin
+
+            opts = dict(config.cei)
+            t0 = time.perf_counter()
+            plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
+            build_s = time.perf_counter() - t0
+        counter = FlowCounter(frame.merge_edge_id)
+        collisions = departed = 0
+        n_steps = int(round(config.duration_s / config.step_s))
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            api.simulationStep()
+            t = api.simulation.getTime()
+            counter.update(api, t)
+            collisions += api.simulation.getCollidingVehiclesNumber()
+            departed += api.simulation.getDepartedNumber()
+        wall = time.perf_counter() - t0
+        teleports = api.simulation.getStartingTeleportNumber()
+        if plugin is not None:
+            plugin.detach()
+    finally:
+        api.close()
+    summary = {
+        "config": {k: (dict(v) if k in ("vtype", "cei") else v) for k, v in config.__dict__.items()},
+        "cei": bool(use_cei and n_cei),
+        "cei_vehicles": n_cei,
+        "vehicles_inserted": int(departed),
+        "vehicles_in_merge_area": len(counter.entered),
+        "steps": n_steps,
+        "wall_s": wall,
+        "steps_per_s": n_steps / wall,
+        "real_time_factor": config.duration_s / wall,
+        "planner_build_s": build_s,
+        "sumo_collisions": int(collisions),
+        "teleports": int(teleports),
+        "merge_area_length_m": frame.merge_lane_length_m,
+    }
+    summary.update(counter.metrics(frame.merge_lane_length_m, config.warmup_s, config.duration_s, DESIRED_SPEED_MPS))
+    merges = pd.DataFrame(plugin.summary_rows() if plugin is not None else [])
+    if plugin is not None and len(merges):
+        summary["merges"] = int(len(merges))
+        summary["merges_handed_back"] = int((merges["hand_back_reason"] == "merged").sum())
+        summary["merge_collisions"] = int((merges["collision_with"] != "").sum())
+        summary["max_jump_position_m"] = float(merges["jump_position_m"].abs().max())
+        summary["max_jump_speed_mps"] = float(merges["jump_speed_mps"].abs().max())
+        summary["solver_time_median_s"] = float(np.nanmedian(merges["solver_time_median_s"]))
+        summary["solver_time_max_s"] = float(np.nanmax(merges["solver_time_max_s"]))
+    if out is not None:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        merges.to_parquet(out / "merges.parquet", index=False)
+    return summary | {"merge_rows": merges}
+
+
+def describe(summary: dict) -> str:
+    s = summary
+    head = (f"{'CEI' if s['cei'] else s['config']['lane_change_model']} merging, {s['vehicles_inserted']} vehicles "
+            f"({s['cei_vehicles']} of vType cei): ")
+    flow = (f"throughput {s['throughput_veh_per_h']:.0f} veh/h, mean speed {s['mean_speed_mps']:.1f} m/s, "
+            f"delay {s['mean_delay_s']:.2f} s (ramp {s['ramp_mean_delay_s']:.2f} s) in the merge area; ")
+    speed = (f"{s['steps']} steps in {s['wall_s']:.1f} s wall = {s['steps_per_s']:.0f} steps/s "
+             f"({s['real_time_factor']:.1f}x real time); collisions {s['sumo_collisions']}, teleports {s['teleports']}")
+    extra = ""
+    if "merges" in s:
+        extra = (f"; {s['merges']} CEI merges, {s['merges_handed_back']} handed back after the merge, max jump "
+                 f"{s['max_jump_position_m'] * 100:.1f} cm / {s['max_jump_speed_mps']:.3f} m/s")
+    return head + flow + speed + extra

@@ -1,0 +1,47 @@
+"""The README's user loop (examples/user_loop.py) end to end, and a short traffic scenario."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cei_sumo.traffic import TrafficConfig, load_traffic, run_traffic
+
+pytestmark = pytest.mark.sumo
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_readme_user_loop_runs_headless_with_libsumo():
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "user_loop.py")], capture_output=True, text=True,
+                          env=env, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("cei.")]
+    assert len(lines) == 2 and all(ln.endswith("(merged)") for ln in lines), proc.stdout
+
+
+def test_readme_shows_the_user_loop():
+    readme = (ROOT / "README.md").read_text()
+    example = (ROOT / "examples" / "user_loop.py").read_text()
+    cei_lines = [ln.strip() for ln in example.splitlines() if "# CEI" in ln and not ln.startswith('"""')]
+    assert len(cei_lines) == 3
+    for ln in cei_lines:
+        assert ln.split("  #")[0] in readme
+
+
+def test_traffic_scenario_file_parses():
+    c = load_traffic(ROOT / "scenarios" / "traffic.toml")
+    assert c.cei_every == 10 and c.lane_change_model == "LC2013" and Path(c.network).is_file()
+
+
+def test_short_traffic_run_reports_flow_and_merges(tmp_path):
+    c = TrafficConfig(duration_s=30.0, warmup_s=5.0, through_veh_per_h=1800, ramp_veh_per_h=720, cei_every=2)
+    s = run_traffic(c, tmp_path)
+    assert s["cei"] and s["merges"] >= 1 and (tmp_path / "summary.json").is_file()
+    for k in ("throughput_veh_per_h", "mean_speed_mps", "mean_delay_s", "ramp_mean_delay_s", "steps_per_s"):
+        assert s[k] == s[k], k  # not NaN
+    assert 5.0 < s["mean_speed_mps"] < 35.0
