@@ -1,4 +1,8 @@
-"""Benchmarks (commands, not tests): ``python -m cei_sumo.bench planner``.
+"""Benchmarks (commands, not tests): ``python -m cei_sumo.bench planner | traffic``.
+
+``traffic``: steps/s of a traffic scenario (default ``scenarios/traffic.toml``: ~200 SUMO-driven
+vehicles, 5 CEI merges) with the CEI plugin driving the ``cei`` vehicles and with SUMO driving
+them (``--no-cei``), plus the CEI merges' solver times and hand-back jumps.
 
 ``planner``: the NLP build time; the distribution of replan wall times (all solves of one
 replan together) and of single solves over the replans of a set of seeded runs in SUMO;
@@ -82,6 +86,19 @@ def bench_planner(args: argparse.Namespace) -> int:
     return 0
 
 
+def bench_traffic(args: argparse.Namespace) -> int:
+    from .traffic import describe, load_traffic, run_traffic
+
+    config = load_traffic(args.scenario)
+    for use_cei in (False, True):
+        s = run_traffic(config, use_cei=use_cei)
+        print(describe(s))
+        if use_cei:
+            print(f"  planner build at attach {s['planner_build_s']:.1f} s (not in steps/s); solve time median "
+                  f"{s.get('solver_time_median_s', float('nan')) * 1000:.0f} ms, max {s.get('solver_time_max_s', float('nan')) * 1000:.0f} ms")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cei_sumo.bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
@@ -90,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     p.set_defaults(func=bench_planner)
+    t = sub.add_parser("traffic", help="steps/s of a traffic scenario with and without CEI merging")
+    t.add_argument("scenario", nargs="?", default="scenarios/traffic.toml")
+    t.set_defaults(func=bench_traffic)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -52,6 +52,13 @@ simply not called any more. A vehicle is handed back (:class:`HandBack`) when
    (``getMaxSpeed``, ``getAllowedSpeed``: give the vType ``speedFactor = 1`` and a ``maxSpeed``
    at or above the drivers' desired speed, else SUMO brakes down to it after the hand-back).
 
+When 1 and 2 hold but 3 does not (the CEI driver keeps a shorter gap than SUMO's car following
+accepts, or drives above the vehicle's SUMO maximum speed), the plugin enters a **hand-over
+phase** for at most ``handover_max_s``: the vehicle keeps the through-lane centre by pure pursuit
+and its speed follows the speed SUMO's model would choose (``min(getMaxSpeed, getAllowedSpeed,
+getFollowSpeed)``) at no more than ``max_sumo_decel_mps2`` / the model's acceleration, until 3
+holds (``reason = "merged"`` or, after ``handover_max_s``, ``"handover_timeout"``).
+
 It is also handed back, whatever its state, when its front comes within ``end_margin_m`` of the
 end of the straight through road (``reason = "end_of_road"``), and on :meth:`CEIPlugin.detach`
 (``reason = "detach"``). A vehicle that leaves the simulation while driven is dropped
@@ -97,6 +104,8 @@ class HandBack:
     max_sumo_decel_mps2: float = 2.0
     """SUMO's car-following speed behind the current leader may be at most this much below the
     current speed per second (else the hand-back waits: SUMO would brake at once), m/s^2."""
+    handover_max_s: float = 10.0
+    """Longest hand-over phase (speed matched to SUMO's choice) before handing back anyway, s."""
     end_margin_m: float = 10.0
     """Hand back unconditionally when the front is this close to the end of the through road, m."""
 
@@ -130,6 +139,8 @@ class MergeRecord:
     hand_back_y_m: float = math.nan
     hand_back_speed_mps: float = math.nan
     hand_back_reason: str = ""
+    handover_s: float = 0.0
+    """Length of the hand-over phase (speed matched to SUMO's) before the hand-back, s."""
     jump_position_m: float = math.nan
     """After hand-back: SUMO's position minus the position extrapolated with the speed and
     heading at hand-back, one step later (centre, m)."""
@@ -153,6 +164,8 @@ class _Driven:
     accel_mps2: float = 0.0
     calm: int = 0
     side: str = "merge"
+    handover_since_s: float | None = None
+    """Start of the hand-over phase (module docstring), ``None`` before."""
 
 
 def _listener_base():
@@ -255,6 +268,9 @@ class CEIPlugin:
                                 desired_speed_mps=self.desired_speed_mps)
             base = override(base, self._overrides[role], where=f"{role}_params")
             self._params[role] = replace(base, track=track)
+        from .model.planner import Planner
+
+        Planner.shared(self._params["merge"], self.bridge.step_s, n_others=self.max_others)  # built once, now
         for vid in conn.vehicle.getIDList():
             self._consider(vid)
         if listen:
@@ -448,6 +464,10 @@ class CEIPlugin:
             self._seen_merging.add(vid)
 
     def _decide(self, d: _Driven, states: dict, accel: dict) -> None:
+        if d.handover_since_s is not None:
+            self._handover_inputs(d)
+            self._note_crossing(d, states)
+            return
         lw = self.frame.lane_width_m
         ids = select_others(d.vehicle_id, d.state, states, lw, self.max_others, self.perception_range_m)
         others = []
@@ -484,6 +504,28 @@ class CEIPlugin:
         rec.leader_gap_m, rec.leader_id = (float(min(ahead)[0] - length), min(ahead)[1]) if ahead else (math.nan, "")
         rec.follower_gap_m, rec.follower_id = (float(min(behind)[0] - length), min(behind)[1]) if behind else (math.nan, "")
 
+    def _sumo_speed(self, vid: str, v: float) -> float:
+        """The speed SUMO's car following would choose next (max speed, speed limit, leader), m/s."""
+        veh = self.api.vehicle
+        target = min(veh.getMaxSpeed(vid), veh.getAllowedSpeed(vid))
+        leader = veh.getLeader(vid, 200.0)
+        if leader and leader[0]:
+            lid, gap = leader
+            target = min(target, veh.getFollowSpeed(vid, v, gap, veh.getSpeed(lid), veh.getDecel(lid), lid))
+        return target
+
+    def _handover_inputs(self, d: _Driven) -> None:
+        """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently."""
+        from .model.vehicle import pursuit_inputs
+
+        params = self._params[d.role]
+        veh, dt = params.vehicle, self.bridge.step_s
+        v = float(d.state[3])
+        a = float(np.clip((self._sumo_speed(d.vehicle_id, v) - v) / dt, -self.hand_back_rule.max_sumo_decel_mps2,
+                          veh.max_accel_mps2))
+        ua, ud = (a / veh.max_accel_mps2, 0.0) if a >= 0 else (0.0, -a / veh.max_decel_mps2)
+        d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
+
     def _advance(self, d: _Driven) -> None:
         veh = self._params[d.role].vehicle
         new = vehicle_step(d.state, d.inputs, veh, self.bridge.step_s)
@@ -500,11 +542,18 @@ class CEIPlugin:
             return "end_of_road"
         if d.role == "through" and s[1] <= frame.merge_lane_length_m:
             return ""
-        if abs(s[0]) > rule.lateral_tol_m or abs(s[2] - math.pi / 2) > rule.heading_tol_rad:
+        if d.handover_since_s is None and (abs(s[0]) > rule.lateral_tol_m
+                                           or abs(s[2] - math.pi / 2) > rule.heading_tol_rad):
             return ""
-        if d.calm < rule.calm_steps:
+        if d.handover_since_s is None and d.calm < rule.calm_steps:
             return ""
-        return "merged" if self._sumo_can_follow(d) else ""
+        if self._sumo_can_follow(d):
+            return "merged"
+        if d.handover_since_s is None:
+            d.handover_since_s = self.time_s
+        elif self.time_s - d.handover_since_s >= rule.handover_max_s:
+            return "handover_timeout"
+        return ""
 
     def _sumo_can_follow(self, d: _Driven) -> bool:
         """SUMO's car-following speed behind the current leader needs at most comfortable braking."""
@@ -534,6 +583,7 @@ class CEIPlugin:
         rec = d.record
         rec.hand_back_t_s, rec.hand_back_y_m, rec.hand_back_speed_mps = self.time_s, float(d.state[1]), float(d.state[3])
         rec.hand_back_reason = reason
+        rec.handover_s = 0.0 if d.handover_since_s is None else self.time_s - d.handover_since_s
         rec.driver = d.driver.summary()
         if vid in self.api.vehicle.getIDList():
             self._restore(vid, d.saved)

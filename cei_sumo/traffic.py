@@ -216,14 +216,16 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
             plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
             build_s = time.perf_counter() - t0
         counter = FlowCounter(frame.merge_edge_id)
-        collisions = departed = 0
+        pairs: dict = {}
+        departed = 0
         n_steps = int(round(config.duration_s / config.step_s))
         t0 = time.perf_counter()
         for _ in range(n_steps):
             api.simulationStep()
             t = api.simulation.getTime()
             counter.update(api, t)
-            collisions += api.simulation.getCollidingVehiclesNumber()
+            for c in api.simulation.getCollisions():
+                pairs.setdefault((c.collider, c.victim), round(t, 2))
             departed += api.simulation.getDepartedNumber()
         wall = time.perf_counter() - t0
         teleports = api.simulation.getStartingTeleportNumber()
@@ -242,7 +244,8 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         "steps_per_s": n_steps / wall,
         "real_time_factor": config.duration_s / wall,
         "planner_build_s": build_s,
-        "sumo_collisions": int(collisions),
+        "sumo_collisions": len(pairs),
+        "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in pairs.items()],
         "teleports": int(teleports),
         "merge_area_length_m": frame.merge_lane_length_m,
     }

@@ -2,14 +2,15 @@
 
     python examples/user_loop.py            # headless, libsumo
     python examples/user_loop.py --gui      # sumo-gui, through traci
+    python examples/user_loop.py --traci    # sumo through traci (a socket), headless
 """
 
 import sys
 from pathlib import Path
 
-if "--gui" in sys.argv:
+if "--gui" in sys.argv or "--traci" in sys.argv:
     import traci
-    binary = "sumo-gui"
+    binary = "sumo-gui" if "--gui" in sys.argv else "sumo"
 else:
     import libsumo as traci
     binary = "sumo"

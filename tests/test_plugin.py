@@ -134,3 +134,22 @@ def test_select_others_picks_leader_follower_and_merge_lane_neighbour():
 def test_plugin_needs_a_selection():
     with pytest.raises(ValueError, match="ids and/or vTypes"):
         CEIPlugin()
+
+
+def test_traci_close_detaches_a_listening_plugin(tmp_path):
+    import traci
+
+    routes = tmp_path / "user.rou.xml"
+    m = (3.0, '<vehicle id="m" type="cei" route="onramp" depart="3" departSpeed="20" departPos="150"/>')
+    routes.write_text(ROUTES.format(vehicles="\n".join(x for _, x in sorted(VEHICLES + [m], key=lambda v: v[0]))))
+    traci.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(routes), "--step-length", "0.02",
+                 "--no-step-log", "true", "--no-warnings", "true"], label="plugin-close")
+    conn = traci.getConnection("plugin-close")
+    cei = CEIPlugin(ids=["m"]).attach(conn, listen=True)
+    while "m" not in cei.driven:
+        conn.simulationStep()
+    conn.simulationStep()
+    assert conn.vehicle.getSpeedMode("m") == 0
+    conn.close()  # removes the listener: its cleanUp detaches the plugin while SUMO still runs
+    assert cei.api is None and not cei.driven
+    assert cei.records["m"].hand_back_reason == "detach"

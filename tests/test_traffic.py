@@ -15,10 +15,11 @@ pytestmark = pytest.mark.sumo
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_user_loop_runs_headless_with_libsumo():
+@pytest.mark.parametrize("backend", [[], ["--traci"]], ids=["libsumo", "traci"])
+def test_readme_user_loop_runs_headless(backend):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "user_loop.py")], capture_output=True, text=True,
-                          env=env, timeout=300, cwd=ROOT)
+    proc = subprocess.run([sys.executable, str(ROOT / "examples" / "user_loop.py"), *backend], capture_output=True,
+                          text=True, env=env, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("cei.")]
     assert len(lines) == 2 and all(ln.endswith("(merged)") for ln in lines), proc.stdout
