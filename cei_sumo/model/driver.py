@@ -10,8 +10,8 @@ The satisficing loop of the paper's section II-A and SPEC section 6, one call of
 4. **replan** if any risk part exceeds ``rho`` (and on the first step, on the step after
    an emergency plan, and once the last solved plan has run out: its whole horizon, or
    ``unconverged_plan_s`` for a plan the evaluator accepted from an unconverged solve;
-   ``replan_at_plan_end``; the trace's ``replan_reason`` says which): solve eq. (1) with every risk part ``<= 0.75 rho`` (``0.95 rho`` after an
-   emergency). A solution is *accepted* when the evaluator, re-checking the plan as it will be
+   ``replan_at_plan_end``; the trace's ``replan_reason`` says which): solve eq. (1) with
+   every risk part ``<= 0.75 rho`` (``0.95 rho`` after an emergency). A solution is *accepted* when the evaluator, re-checking the plan as it will be
    executed (its inputs rolled out at 50 Hz by the simulator's own step), finds every part
    ``<= rho`` — whatever the solver's status said. Guesses are tried in order: the continued
    plan warm-started with the previous multipliers, then (``multi_start``) one pure-pursuit
