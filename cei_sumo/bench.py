@@ -43,6 +43,8 @@ def bench_planner(args: argparse.Namespace) -> int:
     print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")
 
     replans, solves, sim_s, wall_s = [], [], 0.0, 0.0
+    by_reason: dict[str, list[float]] = {}
+    iterations = 0
     conditions = list(itertools.product(args.gaps, args.dvs))
     for seed in range(args.seeds):
         for gap, dv in conditions:
@@ -51,6 +53,9 @@ def bench_planner(args: argparse.Namespace) -> int:
             rp = tr[tr["replanned"].astype(bool)]
             replans.extend(rp["solver_wall_s"].tolist())
             solves.extend((rp["solver_wall_s"] / rp["solver_solves"].clip(lower=1)).tolist())
+            iterations += int(rp["solver_iterations"].sum())
+            for reason, times in rp.groupby("replan_reason")["solver_wall_s"]:
+                by_reason.setdefault(str(reason), []).extend(times.tolist())
             s = res.summary
             sim_s += s["duration_s"]
             wall_s += s["wall_time_s"]
@@ -59,6 +64,10 @@ def bench_planner(args: argparse.Namespace) -> int:
                   f"{s['duration_s']:.1f} s simulated in {s['wall_time_s']:.1f} s", flush=True)
     print(f"replan wall time:  {_percentiles(replans)}")
     print(f"mean solve time per replan (replan time / solves): {_percentiles(solves)}")
+    for reason in sorted(by_reason):
+        print(f"  replans for '{reason}': {_percentiles(by_reason[reason])}")
+    if iterations:
+        print(f"IPOPT iterations: {iterations} in {sum(replans):.1f} s = {sum(replans) / iterations * 1e3:.2f} ms per iteration")
     print(f"runs: {sim_s:.1f} s simulated in {wall_s:.1f} s wall (real-time factor {sim_s / max(wall_s, 1e-9):.2f})")
 
     driver = CEIDriver(DriverParams(rho=0.625, is_merging=True), np.random.default_rng(0), 27.8)

@@ -131,7 +131,7 @@ def _report(args: argparse.Namespace) -> int:
         raise InputError(f"cei-sumo report needs the [analysis] extra (pip install -e \".[analysis]\"): {exc}") from exc
     from .report.build import main as report_main
 
-    return report_main(args.results, args.out)
+    return report_main(args.results, args.out, args.notes)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -194,6 +194,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("results", nargs="+", help="batch results folder(s) with summary.parquet; several are "
                                                "compared side by side, grouped by controller pair")
     rep.add_argument("--out", default=None, help="report folder (default: RESULTS/report; required for several)")
+    rep.add_argument("--notes", default=None, metavar="FILE",
+                     help="a Markdown file inserted after the paper's numbers (calibration, differences)")
     rep.set_defaults(func=_report)
     return parser
 

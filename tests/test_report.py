@@ -199,3 +199,22 @@ def test_bad_input_is_one_line_naming_the_path(tmp_path, make):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and str(target) in lines[0], proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_notes_are_inserted_after_the_paper_table_with_headings_one_level_down(keep_lane, tmp_path):
+    notes = tmp_path / "notes.md"
+    notes.write_text("# What we calibrated\n\nWe set a_c = 0.5.\n\n## Tried\n\n- a_c = 1.0\n")
+    proc = cei_sumo("report", str(keep_lane), "--out", str(tmp_path / "rep"), "--notes", str(notes), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "\n## What we calibrated\n" in md and "\n### Tried\n" in md and "We set a_c = 0.5." in md
+    assert md.index("## The paper's numbers and ours") < md.index("## What we calibrated") < md.index("## Outcomes")
+
+
+def test_unreadable_notes_are_one_line_naming_the_file(keep_lane, tmp_path):
+    proc = cei_sumo("report", str(keep_lane), "--out", str(tmp_path / "rep"), "--notes",
+                    str(tmp_path / "nope.md"), cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--notes" in lines[0] and "nope.md" in lines[0], proc.stderr
+    assert not (tmp_path / "rep" / "report.md").exists()

@@ -76,9 +76,20 @@ def _json_safe(value):
     return value
 
 
-def build_report(folders: list[str | Path], out: str | Path | None = None) -> Report:
+def build_report(folders: list[str | Path], out: str | Path | None = None,
+                 notes: str | Path | None = None) -> Report:
     """Read ``folders`` (batch results), write the report into ``out`` (default
-    ``FOLDER/report`` of the first folder) and return what was written."""
+    ``FOLDER/report`` of the first folder) and return what was written.
+
+    ``notes``: a Markdown file inserted after the table of the paper's numbers (e.g. what was
+    calibrated and why we differ); its first-level heading, if any, is kept as a section.
+    """
+    notes_text = None
+    if notes is not None:
+        try:
+            notes_text = Path(notes).read_text()
+        except OSError as exc:
+            raise ReportInputError(f"--notes {notes}: cannot read ({exc.strerror or exc})") from None
     results = load_results(folders)
     out = Path(out) if out is not None else results.folders[0] / "report"
     if out.exists() and not out.is_dir():
@@ -107,7 +118,7 @@ def build_report(folders: list[str | Path], out: str | Path | None = None) -> Re
     written["fig6"] = figures.fig6_ttc(ttc, groups, gaps, dvs, out / "fig6_ttc.png")
     written["fig7"] = figures.fig7_merging_first(first, groups, out / "fig7_merging_first.png")
 
-    md = _markdown(results, numbers, first, written, missing, out)
+    md = _markdown(results, numbers, first, written, missing, out, notes_text)
     (out / "report.md").write_text(md)
     (out / "report.json").write_text(json.dumps(_json_safe({
         "folders": [str(f) for f in results.folders], "groups": numbers,
@@ -116,7 +127,7 @@ def build_report(folders: list[str | Path], out: str | Path | None = None) -> Re
 
 
 def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dict[str, Path], missing: int,
-              out: Path) -> str:
+              out: Path, notes: str | None = None) -> str:
     groups = results.groups
     runs = results.runs
     lines = ["# CEI merging: report", "",
@@ -140,6 +151,8 @@ def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dic
     lines += paper_table(numbers)
     lines += ["", "Ratios of the kinematic slopes b_gap / b_dv: paper 0.42 / −0.58 = −0.72; humans 0.27 / −1.27 "
               "= −0.21; ours " + ", ".join(f"{g}: {_ratio(numbers[g])}" for g in groups) + ".", ""]
+    if notes:
+        lines += [_demoted(notes), ""]
     lines += ["## Per model" if len(groups) > 1 else "## Outcomes", ""]
     lines += comparison_tables(numbers, first)
     lines += ["", f"TTC: bumper-to-bumper gap over closing speed; infinite (left out of means) while the gap "
@@ -160,6 +173,11 @@ def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dic
     return "\n".join(lines) + "\n"
 
 
+def _demoted(markdown: str) -> str:
+    """``markdown`` with every heading one level down (``#`` -> ``##``), to sit inside the report."""
+    return "\n".join("#" + line if line.startswith("#") else line for line in markdown.strip().splitlines())
+
+
 def _ratio(d: dict) -> str:
     fit = d["logit"]["kinematic"]
     if fit["problem"]:
@@ -168,8 +186,8 @@ def _ratio(d: dict) -> str:
     return f"{c['gap_m']['b']:+.3f} / {c['dv_kmh']['b']:+.3f} = {c['gap_m']['b'] / c['dv_kmh']['b']:+.2f}"
 
 
-def main(folders: list[str], out: str | None) -> int:
+def main(folders: list[str], out: str | None, notes: str | None = None) -> int:
     """The ``cei-sumo report`` command: build, then print where it went."""
-    report = build_report(folders, out)
+    report = build_report(folders, out, notes)
     print(f"wrote {report.markdown} and {len(report.figures)} figures in {report.out}")
     return 0
