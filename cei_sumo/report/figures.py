@@ -154,13 +154,21 @@ def fig6_ttc(ttc: pd.DataFrame, groups: list[str], gaps: list[float], dvs: list[
     return path
 
 
+FIG7_MAX_COLUMNS = 4
+"""Fig. 7 wraps its per-model panels into rows of at most this many."""
+
+
 def fig7_merging_first(table: pd.DataFrame, groups: list[str], path: Path) -> Path:
     """Fig. 7: proportion of runs in which the merging vehicle went first per condition, with
     95 % Wilson intervals; one panel per group, one line per dv. ``table``: columns ``group,
     gap_m, dv_kmh, first, n``."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 3.4), squeeze=False, sharey=True)
-    for ax, group in zip(axes[0], groups):
+    cols = min(len(groups), FIG7_MAX_COLUMNS)
+    rows_n = -(-len(groups) // cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(4.2 * cols, 3.4 * rows_n), squeeze=False, sharey=True)
+    for ax in axes.flat[len(groups):]:
+        ax.set_visible(False)
+    for ax, group in zip(axes.flat, groups):
         g = table[table["group"] == group]
         n_dv = g["dv_kmh"].nunique()
         for i, (dv, rows) in enumerate(g.groupby("dv_kmh")):
@@ -172,7 +180,8 @@ def fig7_merging_first(table: pd.DataFrame, groups: list[str], path: Path) -> Pa
                         label=f"dv {dv:g} km/h")
         ax.set(title=group, xlabel="initial gap (m)", ylim=(-0.05, 1.05))
         ax.legend(fontsize=7)
-    axes[0][0].set_ylabel("P(merging vehicle first)")
+    for row in axes:
+        row[0].set_ylabel("P(merging vehicle first)")
     _save(fig, path)
     return path
 
