@@ -275,7 +275,9 @@ def test_sigkill_to_the_process_group_then_resume_equals_uninterrupted(tmp_path)
 
 
 def test_ctrl_c_stops_the_workers_and_keeps_the_summary(tmp_path):
-    path = scenario_file(tmp_path, reps=10)
+    # 400 short runs (~80 s): long enough that the interrupt always lands mid-batch, also on a
+    # loaded machine (with 20 runs the batch sometimes finished before the signal was sent)
+    path = scenario_file(tmp_path, reps=200)
     out = tmp_path / "out"
     proc = _cli(path, "--out", out, "--workers", "2")
     _wait_for_results(out, 2, proc)
@@ -285,4 +287,4 @@ def test_ctrl_c_stops_the_workers_and_keeps_the_summary(tmp_path):
     assert "Traceback" not in stderr
     assert _group_gone(proc.pid)
     summary = read_summary(out)
-    assert 2 <= len(summary) < 20 and set(summary["status"]) == {"ok"}
+    assert 2 <= len(summary) < 400 and set(summary["status"]) == {"ok"}
