@@ -153,10 +153,12 @@ class PlannerParams:
     puts the driver on an emergency plan from the start). Probe: a cold first plan at gap 30 m /
     dv 40 km/h needed 103 iterations; with the 30-iteration cap it ended in an emergency brake
     to a standstill in the merge lane."""
-    retry_max_iter: int = 8
+    retry_max_iter: int = 4
     """Iteration cap of the retry solve on the step after an emergency plan: in a conflict
     with no feasible way out the paper's rule retries every step, so each retry must be
-    cheap (SPEC section 6, the failure spiral)."""
+    cheap (SPEC section 6, the failure spiral). 8 -> 4, re-running the 96 runs of the 900-run
+    experiment that had emergency plans: the same 6 collisions, 96 instead of 94 merged (the two
+    stalled merges now merge), 6 instead of 9 runs slower than real time, 16 % less wall time."""
     tol: float = 1.0e-4
     """IPOPT tolerance."""
     weights: CostWeights = field(default_factory=CostWeights)
