@@ -185,7 +185,7 @@ class PlannerParams:
     stayed stopped for the rest of the run (1 of 9 runs at gap 40 m / dv 40 km/h, seed 0)."""
     unconverged_plan_s: float = 1.0
     """With ``replan_at_plan_end``: a plan the evaluator accepted from an *unconverged* solve
-    (typically the retry after an emergency plan, 8 iterations from the emergency roll-out) is
+    (typically the retry after an emergency plan, a few iterations from the emergency roll-out) is
     executed for this long, then replaced by a normal replan, s. In the 900-run experiment such
     a plan (an emergency brake to a standstill, accepted because standing still is safe) was
     otherwise kept for the whole 7 s horizon: 17 of 900 merging drivers stopped in the merge
