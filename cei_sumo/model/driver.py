@@ -11,8 +11,9 @@ The satisficing loop of the paper's section II-A and SPEC section 6, one call of
    an emergency plan, and once the last solved plan has run out: its whole horizon, or
    ``unconverged_plan_s`` for a plan the evaluator accepted from an unconverged solve;
    ``replan_at_plan_end``; the trace's ``replan_reason`` says which): solve eq. (1) with
-   every risk part ``<= 0.75 rho`` (``0.95 rho`` after an emergency). A solution is *accepted* when the evaluator, re-checking the plan as it will be
-   executed (its inputs rolled out at 50 Hz by the simulator's own step), finds every part
+   every risk part ``<= 0.75 rho`` (``0.95 rho`` after an emergency). A solution is
+   *accepted* when the evaluator, re-checking the plan as it will be executed (its inputs
+   rolled out at 50 Hz by the simulator's own step), finds every part
    ``<= rho`` — whatever the solver's status said. Guesses are tried in order: the continued
    plan warm-started with the previous multipliers, then (``multi_start``) one pure-pursuit
    manoeuvre per tactical side (``ahead``, ``behind``, ``follow``), least risky first;
