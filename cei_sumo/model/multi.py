@@ -36,7 +36,7 @@ from .belief import Belief, believe
 from .communication import Observer
 from .driver import CEIDriver
 from .planner import Planner
-from .risk import lane_crossing_risk, lateral_factor, longitudinal_probability, road_boundary_risk
+from .risk import collision_per_point, lane_crossing_risk, road_boundary_risk
 
 DEFAULT_MAX_OTHERS = 3
 """``K``: through-lane leader, through-lane follower, one vehicle in the merge lane."""
@@ -136,10 +136,8 @@ class MultiCEIDriver(CEIDriver):
 
     def collision_per_point(self, states: np.ndarray, belief: SlotBelief) -> np.ndarray:
         """``(K, N)`` collision risk (eq. 8, max over lanes) of plan points per slot."""
-        veh, track = self.params.vehicle, self.params.track
-        p_lon = longitudinal_probability(states[None, :, 1], belief.mu_m, belief.sigma_m, veh)
-        f_lat = lateral_factor(states[:, 0, None], np.asarray(track.lane_centres_m), veh, track)  # (N, 2)
-        return p_lon * (belief.gamma * f_lat[None]).max(axis=2)
+        return collision_per_point(states[:, 0], states[:, 1], belief.mu_m, belief.sigma_m, belief.gamma,
+                                   self.params.vehicle, self.params.track)
 
     def evaluate(self, states: np.ndarray, belief) -> tuple[float, float, float]:
         """Perceived risk ``(R_col, R_bound, R_cross)``; ``R_col`` is the max over the others too."""

@@ -207,16 +207,14 @@ class Planner:
         g_dyn = ca.vertcat(*[X[i, :] - nxt[i] for i in range(4)])
 
         xp_, yp_, th_ = X[0, :], X[1, :], X[2, :]
-        lanes = track.lane_centres_m
-        r_col_t = collision_risk(xp_, yp_, mu, sigma, gamma_through, lanes[0], veh, track, CASADI)
-        r_col_m = collision_risk(xp_, yp_, mu, sigma, gamma_merge, lanes[1], veh, track, CASADI)
+        r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
         r_bound = road_boundary_risk(xp_, yp_, track, CASADI)
         r_cross = lane_crossing_risk(xp_, th_, track, CASADI)
         # Collision: one inequality per point on the *sum* over the two lanes. The evaluator
         # takes the max over lanes (eq. 8); sum >= max, so a plan the optimiser accepts is
         # never judged riskier by the evaluator, and the NLP has 3N instead of 4N risk rows
         # (in practice one lane's term is ~0 at every point: f_lat of the other lane).
-        g_risk = ca.vertcat(r_col_t + r_col_m - bound, r_bound - bound, r_cross - bound)
+        g_risk = ca.vertcat(r_col - bound, r_bound - bound, r_cross - bound)
         extra_p = []
         if self.n_others > 1:
             g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
@@ -271,19 +269,25 @@ class Planner:
         Per slot (as slot 0): ``r_col,through + r_col,merge - bound <= 0`` at every point; the
         parameters of a slot are ``mu, sigma, gamma_through, gamma_merge`` (``N`` each).
         """
-        veh, track, N = self.params.vehicle, self.params.track, self.n_points
-        lanes = track.lane_centres_m
+        N = self.n_points
         rows, params = [], []
         for k in range(1, self.n_others):
             mu_k = ca.SX.sym(f"mu_{k}", 1, N)
             sigma_k = ca.SX.sym(f"sigma_{k}", 1, N)
             gt_k = ca.SX.sym(f"g_through_{k}", 1, N)
             gm_k = ca.SX.sym(f"g_merge_{k}", 1, N)
-            r_t = collision_risk(xp_, yp_, mu_k, sigma_k, gt_k, lanes[0], veh, track, CASADI)
-            r_m = collision_risk(xp_, yp_, mu_k, sigma_k, gm_k, lanes[1], veh, track, CASADI)
-            rows.append(r_t + r_m - bound)
+            rows.append(self._collision_row(xp_, yp_, mu_k, sigma_k, gt_k, gm_k) - bound)
             params += [mu_k.T, sigma_k.T, gt_k.T, gm_k.T]
         return ca.vertcat(*rows), params
+
+    def _collision_row(self, xp_, yp_, mu, sigma, gamma_through, gamma_merge):
+        """Eq. (8) of one other vehicle per plan point, *summed* over its two lanes (see the
+        collision constraint in :meth:`_build`)."""
+        veh, track = self.params.vehicle, self.params.track
+        lanes = track.lane_centres_m
+        r_t = collision_risk(xp_, yp_, mu, sigma, gamma_through, lanes[0], veh, track, CASADI)
+        r_m = collision_risk(xp_, yp_, mu, sigma, gamma_merge, lanes[1], veh, track, CASADI)
+        return r_t + r_m
 
     # -- packing -----------------------------------------------------------------------------
 

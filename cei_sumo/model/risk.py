@@ -153,6 +153,18 @@ class PerceivedRisk:
         return self.collision > rho or self.boundary > rho or self.crossing > rho
 
 
+def collision_per_point(plan_x, plan_y, mu, sigma, gamma, vehicle: VehicleParams, track: TrackParams) -> np.ndarray:
+    """Numpy eq. (8) per plan point, max over the two lanes: ``(N,)``, or ``(K, N)`` for ``K``
+    other vehicles at once (``mu``, ``sigma`` ``(K, N)``, ``gamma`` ``(K, N, 2)``).
+
+    ``plan_x``, ``plan_y`` are ``(N,)``; ``gamma`` is per lane (through, merge) in its last axis.
+    """
+    p_lon = longitudinal_probability(plan_y, mu, sigma, vehicle)
+    # lateral factor of both lanes in one broadcast: (N, 1) against (2,)
+    f_lat = lateral_factor(plan_x[:, None], np.asarray(track.lane_centres_m), vehicle, track)
+    return p_lon * (gamma * f_lat).max(axis=-1)  # p_lon >= 0 is common to both lanes
+
+
 def risk_per_point(
     plan_x: np.ndarray,
     plan_y: np.ndarray,
@@ -169,10 +181,7 @@ def risk_per_point(
     ``sigma`` are ``(N,)``, ``gamma`` is ``(N, 2)`` (through lane, merge lane). The lane
     centres are ``track.lane_centres_m``.
     """
-    p_lon = longitudinal_probability(plan_y, mu, sigma, vehicle)
-    # lateral factor of both lanes in one broadcast: (N, 1) against (2,)
-    f_lat = lateral_factor(plan_x[:, None], np.asarray(track.lane_centres_m), vehicle, track)
-    collision = p_lon * (gamma * f_lat).max(axis=1)  # p_lon >= 0 is common to both lanes
+    collision = collision_per_point(plan_x, plan_y, mu, sigma, gamma, vehicle, track)
     boundary = road_boundary_risk(plan_x, plan_y, track)
     crossing = lane_crossing_risk(plan_x, plan_heading, track)
     return collision, boundary, crossing
