@@ -42,7 +42,7 @@ def bench_planner(args: argparse.Namespace) -> int:
     Planner(DriverParams(is_merging=True))
     print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")
 
-    replans, solves, sim_s, wall_s = [], [], 0.0, 0.0
+    replans, solves, evals, sim_s, wall_s = [], [], [], 0.0, 0.0
     by_reason: dict[str, list[float]] = {}
     iterations = 0
     conditions = list(itertools.product(args.gaps, args.dvs))
@@ -52,6 +52,7 @@ def bench_planner(args: argparse.Namespace) -> int:
             tr = res.trace
             rp = tr[tr["replanned"].astype(bool)]
             replans.extend(rp["solver_wall_s"].tolist())
+            evals.extend(rp["solver_eval_wall_s"].tolist())
             solves.extend((rp["solver_wall_s"] / rp["solver_solves"].clip(lower=1)).tolist())
             iterations += int(rp["solver_iterations"].sum())
             for reason, times in rp.groupby("replan_reason")["solver_wall_s"]:
@@ -68,6 +69,10 @@ def bench_planner(args: argparse.Namespace) -> int:
         print(f"  replans for '{reason}': {_percentiles(by_reason[reason])}")
     if iterations:
         print(f"IPOPT iterations: {iterations} in {sum(replans):.1f} s = {sum(replans) / iterations * 1e3:.2f} ms per iteration")
+    if replans:
+        rest = np.asarray(replans) - np.asarray(evals)
+        print(f"  of which NLP function evaluations (CasADi): {sum(evals) / sum(replans):.0%}; "
+              f"the rest (IPOPT + MUMPS) per replan: {_percentiles(rest)}")
     print(f"runs: {sim_s:.1f} s simulated in {wall_s:.1f} s wall (real-time factor {sim_s / max(wall_s, 1e-9):.2f})")
 
     driver = CEIDriver(DriverParams(rho=0.625, is_merging=True), np.random.default_rng(0), 27.8)
@@ -76,6 +81,14 @@ def bench_planner(args: argparse.Namespace) -> int:
     driver.step(own, other, 0.0)
     obs = driver.observer.observe(*other, 0.0)
     belief = believe(obs, driver.t_s, False, driver.params.belief, driver.params.track, 27.8)
+    # Per-solve start-up: a warm-started solve stopped at iteration 0 (IPOPT's set-up, MUMPS's
+    # initialisation, the first evaluations), i.e. what any replan costs before its first step.
+    pl, sol = driver.planner, driver._last_solution
+    if sol is not None:
+        p0 = pl.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, 0.75 * driver.params.rho, driver.phi_hist)
+        lam = (sol.lam_x, sol.lam_g)
+        starts = [pl.solve(p0, own, sol.w, lam, max_iter=0).wall_s for _ in range(20)]
+        print(f"solve start-up (warm start, stopped at iteration 0): median {np.median(starts) * 1e3:.1f} ms over 20")
     plan = driver.plan_states[1:]
     n = 2000
     per = timeit.timeit(lambda: driver.evaluate(plan, belief), number=n) / n

@@ -133,6 +133,8 @@ def test_first_step_always_replans_even_when_nothing_is_at_risk(planners):
     assert tr["replanned"] is True and tr["emergency"] is False
     assert isinstance(tr["solver_status"], str) and tr["solver_status"]
     assert tr["solver_iterations"] > 0 and tr["solver_solves"] >= 1 and tr["solver_wall_s"] > 0
+    # CasADi's own timing of the NLP's function evaluations is a part of the solve's wall time
+    assert 0 < tr["solver_eval_wall_s"] < tr["solver_wall_s"]
     assert all(math.isfinite(tr[k]) and 0 <= tr[k] <= params.rho
                for k in ("risk_collision", "risk_boundary", "risk_crossing"))
     assert finite_trace(tr) and np.all(np.isfinite(u))
@@ -320,6 +322,7 @@ def test_summary_counts_agree_with_the_trace(loops):
         assert 0 <= s["solver_failures"] <= s["solves"]
         assert all(tr["solver_solves"] >= 1 for tr in traces if tr["replanned"])
         assert all(tr["solver_solves"] == 0 for tr in traces if not tr["replanned"])
+        assert all(tr["solver_eval_wall_s"] == 0 for tr in traces if not tr["replanned"])
         walls = [tr["solver_wall_s"] for tr in traces]
         assert 0 < s["solver_time_median_s"] <= s["solver_time_max_s"] <= sum(walls) + 1e-12
         if "solver_time_total_s" in s:

@@ -198,6 +198,7 @@ class CEIDriver:
             self.solves += 1
             self.solve_times_s.append(sol.wall_s)
             self._row["solver_wall_s"] += sol.wall_s
+            self._row["solver_eval_wall_s"] += sol.eval_wall_s
             self._row["solver_solves"] += 1
             iterations += sol.iterations
             converged = sol.status in ACCEPTED_STATUSES
@@ -271,7 +272,7 @@ class CEIDriver:
         self._row = {"obs_speed": obs.speed_mps, "obs_accel": obs.accel_mps2, "noise_speed": obs.noise_speed,
                      "noise_accel": obs.noise_accel, "replanned": False, "replan_reason": "", "emergency": False,
                      "solver_status": "", "solver_iterations": 0, "solver_solves": 0, "solver_wall_s": 0.0,
-                     "plan_guess": ""}
+                     "solver_eval_wall_s": 0.0, "plan_guess": ""}
         return self._satisfice(own, belief)
 
     def _satisfice(self, own: np.ndarray, belief: Belief) -> np.ndarray:

@@ -180,7 +180,7 @@ class MultiCEIDriver(CEIDriver):
         self.last_belief = belief
         self._row = {"n_others": sum(k is not None for k in belief.keys), "replanned": False, "emergency": False,
                      "solver_status": "", "solver_iterations": 0, "solver_solves": 0, "solver_wall_s": 0.0,
-                     "plan_guess": ""}
+                     "solver_eval_wall_s": 0.0, "plan_guess": ""}
         return self._satisfice(own, belief)
 
     def perceived_risk(self) -> float:

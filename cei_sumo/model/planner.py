@@ -77,6 +77,9 @@ class PlanSolution:
     w: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
+    eval_wall_s: float = 0.0
+    """Part of ``wall_s`` spent evaluating the NLP's CasADi functions (cost, constraints and
+    their derivatives: CasADi's ``t_wall_nlp_*`` statistics); the rest is IPOPT and MUMPS."""
 
 
 def net_pedals(inputs: np.ndarray, vehicle) -> np.ndarray:
@@ -395,4 +398,5 @@ class Planner:
             w=w,
             lam_x=np.asarray(sol["lam_x"]).ravel(),
             lam_g=np.asarray(sol["lam_g"]).ravel(),
+            eval_wall_s=float(sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))),
         )
