@@ -260,8 +260,11 @@ class CEIPlugin:
         self.frame = read_merge_network(net)
         self.api = conn
         self.bridge = SumoBridge.attach(conn, self.frame)
-        self._area_edges = self._perception_edges()
-        self._arm_edges = self._edges_onto_merge_lane()
+        import sumolib
+
+        sumo_net = sumolib.net.readNet(self.frame.net_file)
+        self._area_edges = self._perception_edges(sumo_net)
+        self._arm_edges = self._edges_onto_merge_lane(sumo_net)
         track = self.frame.track()
         for role in ("merge", "through"):
             base = DriverParams(rho=0.625 if role == "merge" else 0.65, is_merging=role == "merge",
@@ -325,11 +328,8 @@ class CEIPlugin:
 
     # -- selection ---------------------------------------------------------------------------
 
-    def _perception_edges(self) -> tuple[str, ...]:
+    def _perception_edges(self, net) -> tuple[str, ...]:
         """The through road and the edges that feed the merge edge (through approach, ramp)."""
-        import sumolib
-
-        net = sumolib.net.readNet(self.frame.net_file)
         edges = list(self.frame.route_edges)
         frontier = [net.getEdge(self.frame.merge_edge_id)]
         for _ in range(2):  # two edges upstream is ample for a perception range of ~100 m
@@ -342,11 +342,8 @@ class CEIPlugin:
             frontier = nxt
         return tuple(edges)
 
-    def _edges_onto_merge_lane(self) -> frozenset[str]:
+    def _edges_onto_merge_lane(self, net) -> frozenset[str]:
         """The merge edge and the edges with a connection onto the merge lane (the ramp)."""
-        import sumolib
-
-        net = sumolib.net.readNet(self.frame.net_file)
         feeders = {lane.getEdge().getID() for lane in net.getLane(self.frame.merge_lane_id).getIncoming()}
         return frozenset({self.frame.merge_edge_id, *feeders})
 
@@ -556,18 +553,11 @@ class CEIPlugin:
         return ""
 
     def _sumo_can_follow(self, d: _Driven) -> bool:
-        """SUMO's car-following speed behind the current leader needs at most comfortable braking."""
-        veh = self.api.vehicle
-        vid, v = d.vehicle_id, float(d.state[3])
+        """SUMO's next speed (its maximum and speed limit, car following behind the current
+        leader) needs at most comfortable braking."""
+        v = float(d.state[3])
         slack = self.hand_back_rule.max_sumo_decel_mps2 * self.bridge.step_s
-        if v > min(veh.getMaxSpeed(vid), veh.getAllowedSpeed(vid)) + slack:
-            return False  # SUMO would brake at once down to the vehicle's own maximum speed
-        leader = veh.getLeader(vid, 200.0)
-        if not leader or not leader[0]:
-            return True
-        lid, gap = leader
-        v_follow = veh.getFollowSpeed(vid, v, gap, veh.getSpeed(lid), veh.getDecel(lid), lid)
-        return v_follow >= v - slack
+        return self._sumo_speed(d.vehicle_id, v) >= v - slack
 
     def _restore(self, vid: str, saved: dict) -> None:
         veh = self.api.vehicle
