@@ -39,8 +39,10 @@ warm-up and leaving it before the end:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -191,48 +193,51 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
     config.validate()
     frame = read_merge_network(config.network)
     out = Path(out_dir) if out_dir is not None else None
-    work = out or Path(__import__("tempfile").mkdtemp(prefix="cei-traffic-"))
-    work.mkdir(parents=True, exist_ok=True)
-    routes, n_cei = write_routes(config, work / "traffic.rou.xml")
-    cmd = [sumo_binary(gui), "-n", frame.net_file, "-r", str(routes), "--step-length", repr(config.step_s),
-           "--collision.action", "warn", "--seed", str(config.seed % 2**31), "--no-step-log", "true",
-           "--no-warnings", "true", "--end", repr(config.duration_s),
-           *baseline.sumo_options({config.lane_change_model})]
-    if gui:
-        import traci as api
+    # the route file must outlive SUMO, which reads it while it runs; without out_dir it lives
+    # in a temporary directory removed afterwards
+    with contextlib.ExitStack() as stack:
+        work = out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cei-traffic-")))
+        work.mkdir(parents=True, exist_ok=True)
+        routes, n_cei = write_routes(config, work / "traffic.rou.xml")
+        cmd = [sumo_binary(gui), "-n", frame.net_file, "-r", str(routes), "--step-length", repr(config.step_s),
+               "--collision.action", "warn", "--seed", str(config.seed % 2**31), "--no-step-log", "true",
+               "--no-warnings", "true", "--end", repr(config.duration_s),
+               *baseline.sumo_options({config.lane_change_model})]
+        if gui:
+            import traci as api
 
-        api.start(cmd + ["--start", "--quit-on-end"])
-    else:
-        import libsumo as api
+            api.start(cmd + ["--start", "--quit-on-end"])
+        else:
+            import libsumo as api
 
-        api.start(cmd)
-    plugin, build_s = None, 0.0
-    try:
-        if use_cei and n_cei:
-            from .plugin import CEIPlugin
+            api.start(cmd)
+        plugin, build_s = None, 0.0
+        try:
+            if use_cei and n_cei:
+                from .plugin import CEIPlugin
 
-            opts = dict(config.cei)
+                opts = dict(config.cei)
+                t0 = time.perf_counter()
+                plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
+                build_s = time.perf_counter() - t0
+            counter = FlowCounter(frame.merge_edge_id)
+            pairs: dict = {}
+            departed = 0
+            n_steps = int(round(config.duration_s / config.step_s))
             t0 = time.perf_counter()
-            plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
-            build_s = time.perf_counter() - t0
-        counter = FlowCounter(frame.merge_edge_id)
-        pairs: dict = {}
-        departed = 0
-        n_steps = int(round(config.duration_s / config.step_s))
-        t0 = time.perf_counter()
-        for _ in range(n_steps):
-            api.simulationStep()
-            t = api.simulation.getTime()
-            counter.update(api, t)
-            for c in api.simulation.getCollisions():
-                pairs.setdefault((c.collider, c.victim), round(t, 2))
-            departed += api.simulation.getDepartedNumber()
-        wall = time.perf_counter() - t0
-        teleports = api.simulation.getStartingTeleportNumber()
-        if plugin is not None:
-            plugin.detach()
-    finally:
-        api.close()
+            for _ in range(n_steps):
+                api.simulationStep()
+                t = api.simulation.getTime()
+                counter.update(api, t)
+                for c in api.simulation.getCollisions():
+                    pairs.setdefault((c.collider, c.victim), round(t, 2))
+                departed += api.simulation.getDepartedNumber()
+            wall = time.perf_counter() - t0
+            teleports = api.simulation.getStartingTeleportNumber()
+            if plugin is not None:
+                plugin.detach()
+        finally:
+            api.close()
     summary = {
         "config": {k: (dict(v) if k in ("vtype", "cei") else v) for k, v in config.__dict__.items()},
         "cei": bool(use_cei and n_cei),
