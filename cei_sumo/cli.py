@@ -51,7 +51,7 @@ def _run(args: argparse.Namespace) -> int:
         through_controller=controllers["through"],
         scripted_lane_change_y_m=args.lane_change_at,
         max_time_s=args.max_time,
-        gui=args.gui,
+        gui=args.gui or args.record is not None,
         sumo_lanechange_duration_s=args.lanechange_duration,
         sumo_lateral_resolution_m=args.lateral_resolution,
     )
@@ -61,11 +61,38 @@ def _run(args: argparse.Namespace) -> int:
         name, _, rest = str(exc).partition(":")
         option = options.get(name) or RUN_OPTION_OF_FIELD.get(name, name)
         raise InputError(f"{option}:{rest}") from exc
-    result = run(config)
+    view = _view_options(args) if config.gui else None
+    result = run(config, view=view)
     result.write(args.out)
     print(describe(result.summary))
+    if args.record is not None:
+        print(f"wrote frames into {args.record}")
     print(f"wrote {Path(args.out) / 'trace.parquet'} and {Path(args.out) / 'summary.json'}")
     return 0
+
+
+def _view_options(args: argparse.Namespace):
+    """The sumo-gui view of ``--gui`` / ``--record`` (:mod:`cei_sumo.sumo.view`)."""
+    from .sumo.view import ViewOptions, parse_window
+
+    try:
+        window = parse_window(args.window)
+    except ValueError as exc:
+        raise InputError(f"--window: {exc}") from None
+    if args.record_every < 1:
+        raise InputError(f"--record-every: expected an integer >= 1, got {args.record_every}")
+    if args.record is not None and Path(args.record).exists() and not Path(args.record).is_dir():
+        raise InputError(f"--record: not a folder: {args.record}")
+    return ViewOptions(window_px=window, record_dir=args.record, record_every=args.record_every)
+
+
+def _add_view_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--window", default="1280x720", metavar="WxH",
+                   help="sumo-gui window (and frame) size in pixels (default 1280x720)")
+    p.add_argument("--record", default=None, metavar="DIR",
+                   help="write PNG frames of the sumo-gui view into DIR (implies --gui)")
+    p.add_argument("--record-every", type=int, default=5, metavar="N",
+                   help="a frame every N simulation steps (default 5 = 0.1 s)")
 
 
 def _controllers(args: argparse.Namespace) -> tuple[dict[str, str], dict[str, str]]:
@@ -163,7 +190,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--lane-change-at", type=float, default=None, metavar="Y",
                    help="keep-lane only: the merging vehicle changes lanes from y = Y m on")
     r.add_argument("--max-time", type=float, default=60.0, help="stop after this many simulated s")
-    r.add_argument("--gui", action="store_true", help="watch in sumo-gui (through TraCI)")
+    r.add_argument("--gui", action="store_true",
+                   help="watch in sumo-gui (through TraCI): the view follows the pair and draws the "
+                        "drivers' plans, beliefs and risk (README: the legend)")
+    _add_view_options(r)
     r.set_defaults(func=_run)
 
     net = sub.add_parser("net", help="merge networks")

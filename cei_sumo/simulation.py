@@ -255,8 +255,13 @@ def _trace_row(t: float, role: str, cv: ControlledVehicle, sumo_state, params: D
     return row
 
 
-def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
-    """Run one merge in SUMO and return its trace and summary."""
+def run(config: RunConfig, frame: MergeFrame | None = None, view=None) -> RunResult:
+    """Run one merge in SUMO and return its trace and summary.
+
+    ``view`` (:class:`~cei_sumo.sumo.view.ViewOptions`, with ``config.gui``): the sumo-gui view
+    follows the pair and shows the drivers' plans, beliefs and risk (:mod:`cei_sumo.sumo.view`);
+    it only reads the drivers, so the run is the same.
+    """
     config.validate()
     wall0 = time.perf_counter()
     frame = frame or read_merge_network(config.network or default_network())
@@ -275,7 +280,8 @@ def run(config: RunConfig, frame: MergeFrame | None = None) -> RunResult:
     }
     vehicles = {role: ControlledVehicle(role, drivers[role], states[role], params[role].vehicle) for role in ROLES}
     with tempfile.TemporaryDirectory(prefix="cei-sumo-run-") as tmp:
-        return _simulate(config, frame, params, drivers, vehicles, Path(tmp), wall0)
+        return _simulate(config, frame, params, drivers, vehicles, Path(tmp), wall0,
+                         view if config.gui else None)
 
 
 def _baseline_setup(config: RunConfig, frame: MergeFrame, params: dict, vehicles: dict,
@@ -300,8 +306,9 @@ def _baseline_setup(config: RunConfig, frame: MergeFrame, params: dict, vehicles
 
 
 def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict, vehicles: dict,
-              tmp: Path, wall0: float) -> RunResult:
+              tmp: Path, wall0: float, view=None) -> RunResult:
     sumo_types, extra_args, route_files = _baseline_setup(config, frame, params, vehicles, tmp)
+    extra_args = extra_args + (view.sumo_args() if view is not None else [])
     bridge = SumoBridge(frame, backend=config.backend, gui=config.gui, step_s=config.step_s,
                         seed=config.seed % 2**31, extra_args=extra_args, route_files=route_files)
     rows: list[dict] = []
@@ -317,6 +324,7 @@ def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict,
             pair = PairController(bridge, vehicles["merge"], vehicles["through"])
         pair.insert()
         bridge.step()
+        watch = _open_view(bridge, frame, view, params["merge"].vehicle)
         for k in range(n_steps + 1):
             t = k * config.step_s
             seen = {}
@@ -345,7 +353,11 @@ def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict,
                 end_reason = "collision" if collision else "end_of_road"
                 break
             pair.advance()
+            if watch is not None:
+                watch.show(k, [(role, role, cv.state, cv.driver) for role, cv in zip(ROLES, pair.vehicles)])
             bridge.step()
+        if watch is not None:
+            watch.close()
     trace = _accel_of_the_step(pd.DataFrame(rows), sumo_types)
     summary = {
         "version": __version__,
@@ -364,6 +376,15 @@ def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict,
         if stats is not None:
             summary.update({f"{role}_{k}": v for k, v in stats().items()})
     return RunResult(trace=trace, summary=summary)
+
+
+def _open_view(bridge: SumoBridge, frame: MergeFrame, view, vehicle):
+    """The sumo-gui view of a run (``None`` without one)."""
+    if view is None:
+        return None
+    from .sumo.view import MergeView
+
+    return MergeView(bridge.api, frame, view, vehicle)
 
 
 def _accel_of_the_step(trace: pd.DataFrame, sumo_roles) -> pd.DataFrame:

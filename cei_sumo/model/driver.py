@@ -88,6 +88,8 @@ class CEIDriver:
         self.solves = 0
         self.solve_times_s: list[float] = []
         self._row: dict = {}
+        self.last_belief: Belief | None = None
+        """The belief formed in the last :meth:`step` (read-only, for viewers; not used by the model)."""
 
     # -- evaluation --------------------------------------------------------------------------
 
@@ -269,6 +271,7 @@ class CEIDriver:
                                     float(other_accel_mps2))
         belief = believe(obs, self.t_s, not self.params.is_merging, self.params.belief, self.params.track,
                          self.params.desired_speed_mps)
+        self.last_belief = belief
         self._row = {"obs_speed": obs.speed_mps, "obs_accel": obs.accel_mps2, "noise_speed": obs.noise_speed,
                      "noise_accel": obs.noise_accel, "replanned": False, "replan_reason": "", "emergency": False,
                      "solver_status": "", "solver_iterations": 0, "solver_solves": 0, "solver_wall_s": 0.0,

@@ -1,0 +1,328 @@
+"""Watch a CEI driver think: a sumo-gui view that follows the merge and draws plans, beliefs, risk.
+
+Everything here goes through the bridge's backend (``traci`` for sumo-gui; the module object or
+connection the bridge holds) and only *reads* the drivers (``plan_states``, ``emergency_last``,
+``last_belief``, the trace row's risk parts): a run with a view is the same run as without.
+
+**The view.** :meth:`MergeView.follow` centres sumo-gui's view on the vehicles of interest and
+zooms so that all of them fit with ``margin_behind_m`` / ``margin_ahead_m`` around them, never
+closer than ``min_width_m`` nor farther than ``max_width_m`` of road across the window (at the
+default 1280 px and 200 m, a 4.4 m x 1.8 m car covers ~320 px). The width follows the vehicles
+at once when they draw apart and shrinks back slowly (``shrink_per_step``), so the picture does
+not pump. The view is rotated so that the driving direction points to the right.
+
+**What is drawn** (the legend in the README), per CEI driver, in its role colour (merging
+orange, through blue; :data:`cei_sumo.controller.PAIR_COLOURS`):
+
+- **plan**: a line through the planned centre positions (merge frame ``plan_states[1:]``, every
+  ``plan_stride`` th point) over its whole horizon, redrawn every step (so on every replan);
+  an **emergency plan** is drawn red and thicker;
+- **belief** about each perceived vehicle at ``lookahead_s`` (1, 2, 3 s): per lane whose weight
+  ``gamma >= min_gamma`` a translucent bar from ``mu - sigma`` to ``mu + sigma`` along the lane
+  (opacity grows with ``gamma``, eqs. 3-7) and a cross tick at ``mu``; the merging driver's bars
+  lie on the right half of a lane, the through driver's on the left half;
+- **perceived risk** ``max(R_col, R_bound, R_cross)`` of the executed plan against ``rho``
+  (eqs. 8-10): a gauge beside the vehicle (outside, on its own side), an outlined box whose
+  length stands for ``1.5 rho`` with a black tick at ``rho``, filled up to ``R``: green while
+  ``R <= 0.75 rho`` (the planner's bound), amber up to ``rho``, red above (a replan).
+
+Network coordinates come from the merge frame through :func:`to_net` only (one place to re-point
+when the frame changes). Every polygon and POI this view adds has an id starting with
+``cei-view:``; :meth:`MergeView.forget` removes one vehicle's, :meth:`MergeView.close` all.
+
+**Frames.** With ``record_dir``, :meth:`MergeView.after_place` asks sumo-gui for a screenshot
+every ``record_every`` steps (``gui.screenshot``: written at the end of the next simulation
+step), named ``frame_<step>.png``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+VIEW_ID = "View #0"
+PREFIX = "cei-view:"
+ROLE_COLOURS = {"merge": (255, 140, 0), "through": (30, 110, 255)}
+"""Role colours (RGB) of drawings; the same as the vehicles' (controller.PAIR_COLOURS)."""
+EMERGENCY_COLOUR = (220, 0, 0)
+RISK_COLOURS = ((40, 170, 60), (245, 190, 0), (220, 0, 0))
+"""Risk gauge fill: ``R <= 0.75 rho`` (planning bound), ``<= rho``, ``> rho``."""
+LAYER = 10.0
+"""Shape layer of the drawings (above the road; sumo-gui draws vehicles above shapes)."""
+
+
+def parse_window(text: str) -> tuple[int, int]:
+    """``"1280x720"`` -> ``(1280, 720)``; raises ``ValueError`` naming the expected form."""
+    w, sep, h = str(text).lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = None
+    if not sep or size is None or min(size) < 100 or max(size) > 8000:
+        raise ValueError(f"expected WIDTHxHEIGHT in pixels (each 100..8000), e.g. 1280x720, got {text!r}")
+    return size
+
+
+@dataclass(frozen=True)
+class ViewOptions:
+    """How the view looks and what it records. Lengths in m, times in s, sizes in px."""
+
+    window_px: tuple[int, int] = (1280, 720)
+    """sumo-gui window (and screenshot) size, px."""
+    record_dir: str | None = None
+    """Folder for PNG frames (``None``: no frames)."""
+    record_every: int = 5
+    """A frame every this many simulation steps."""
+    follow: bool = True
+    """Centre and zoom the view on the vehicles (off in a user's own sumo-gui by default)."""
+    min_width_m: float = 110.0
+    """Least road length shown across the window, m."""
+    max_width_m: float = 220.0
+    """Most road length shown across the window, m (vehicles stay hundreds of px large)."""
+    margin_behind_m: float = 10.0
+    """Road shown behind the last vehicle's rear, m."""
+    margin_ahead_m: float = 45.0
+    """Road shown ahead of the first vehicle's front, m."""
+    shrink_per_step: float = 0.03
+    """Fraction of the way to a smaller width taken per step (growth is immediate)."""
+    lookahead_s: tuple[float, ...] = (1.0, 2.0, 3.0)
+    """Look-ahead times of the drawn belief points, s."""
+    min_gamma: float = 0.05
+    """Lanes with a smaller belief weight are not drawn."""
+    schema: str = "real world"
+    """sumo-gui colour scheme (vehicles drawn as car shapes, grey roads with markings)."""
+    plan_stride: int = 5
+    """Every this many plan points is a vertex of the plan line (0.1 s at 50 Hz)."""
+
+    def __post_init__(self):
+        if self.record_every < 1:
+            raise ValueError(f"record_every: expected an integer >= 1, got {self.record_every!r}")
+
+    def sumo_args(self) -> list[str]:
+        """sumo-gui options for this view: the window size and position."""
+        w, h = self.window_px
+        return ["--window-size", f"{w},{h}", "--window-pos", "0,0"]
+
+
+def to_net(frame, xy_merge) -> np.ndarray:
+    """Merge-frame points ``(..., 2)`` -> network coordinates: the frame's public mapping."""
+    return frame.to_net(np.asarray(xy_merge, dtype=float))
+
+
+def risk_level(risk: float, rho: float) -> int:
+    """0: ``R <= 0.75 rho`` (within the planning bound), 1: ``<= rho``, 2: above (replan)."""
+    return 0 if risk <= 0.75 * rho else 1 if risk <= rho else 2
+
+
+def belief_bars(belief, lookahead_s, step_s: float, min_gamma: float):
+    """``(t, lane, mu, sigma, gamma)`` of the belief points drawn: nearest plan point to each time."""
+    n = len(belief.t_s)
+    out = []
+    for t in lookahead_s:
+        i = int(round(t / step_s)) - 1
+        if not 0 <= i < n:
+            continue
+        for lane in (0, 1):
+            g = float(belief.gamma[i, lane])
+            if g >= min_gamma:
+                out.append((float(t), lane, float(belief.mu_m[i]), float(belief.sigma_m[i]), g))
+    return out
+
+
+def beliefs_of(driver) -> list:
+    """The driver's last belief(s) as a list of :class:`~cei_sumo.model.belief.Belief`.
+
+    A :class:`~cei_sumo.model.driver.CEIDriver` holds one; a
+    :class:`~cei_sumo.model.multi.MultiCEIDriver` one per active slot.
+    """
+    b = getattr(driver, "last_belief", None)
+    if b is None:
+        return []
+    if hasattr(b, "keys") and hasattr(b, "slot"):
+        return [b.slot(k) for k, key in enumerate(b.keys) if key is not None]
+    return [b]
+
+
+def perceived_risk(driver) -> float:
+    """``max(R_col, R_bound, R_cross)`` of the plan executed in the driver's last step."""
+    row = driver.trace() if hasattr(driver, "trace") else {}
+    parts = [row.get(k) for k in ("risk_collision", "risk_boundary", "risk_crossing")]
+    parts = [float(p) for p in parts if p is not None and math.isfinite(float(p))]
+    return max(parts) if parts else math.nan
+
+
+class MergeView:
+    """Drawings and camera of one sumo-gui view; see the module docstring.
+
+    ``api`` is the bridge's backend (a ``traci`` connection); ``frame`` the merge frame;
+    ``lane_width_m`` and ``vehicle`` (:class:`~cei_sumo.params.VehicleParams`) size the drawings.
+    """
+
+    def __init__(self, api, frame, options: ViewOptions = ViewOptions(), vehicle=None):
+        from ..params import VehicleParams
+
+        self.api = api
+        self.frame = frame
+        self.options = options
+        self.vehicle = vehicle or VehicleParams()
+        self.lane_width_m = float(frame.lane_width_m)
+        self._shapes: dict[str, set[str]] = {}  # owner vehicle id -> polygon ids
+        self._width_m: float | None = None
+        self._zoom_times_width: float | None = None
+        self.frames_requested = 0
+        if options.record_dir is not None:
+            Path(options.record_dir).mkdir(parents=True, exist_ok=True)
+
+    # -- camera ------------------------------------------------------------------------------
+
+    def _calibrate(self) -> float:
+        """``zoom * visible width`` (a constant of sumo-gui's view), measured once."""
+        if self._zoom_times_width is None:
+            gui = self.api.gui
+            (x0, _), (x1, _) = gui.getBoundary(VIEW_ID)
+            self._zoom_times_width = float(gui.getZoom(VIEW_ID)) * abs(x1 - x0)
+            along = self.frame.along_net
+            gui.setSchema(VIEW_ID, self.options.schema)
+            gui.setAngle(VIEW_ID, -math.degrees(math.atan2(along[1], along[0])))
+        return self._zoom_times_width
+
+    def follow(self, states) -> None:
+        """Centre and zoom on the merge-frame states ``(x, y, ...)`` of the vehicles of interest."""
+        if not self.options.follow or not states:
+            return
+        o, half = self.options, self.vehicle.length_m / 2
+        xs = [float(s[0]) for s in states]
+        ys = [float(s[1]) for s in states]
+        lo = min(ys) - half - o.margin_behind_m
+        hi = max(ys) + half + o.margin_ahead_m
+        wanted = float(np.clip(hi - lo, o.min_width_m, o.max_width_m))
+        if self._width_m is None or wanted > self._width_m:
+            self._width_m = wanted
+        else:
+            self._width_m += o.shrink_per_step * (wanted - self._width_m)
+        centre = to_net(self.frame, [0.5 * (min(xs) + max(xs)), 0.5 * (lo + hi)])
+        gui = self.api.gui
+        k = self._calibrate()
+        gui.setOffset(VIEW_ID, float(centre[0]), float(centre[1]))
+        gui.setZoom(VIEW_ID, k / self._width_m)
+
+    # -- drawing -----------------------------------------------------------------------------
+
+    def _polyline(self, owner: str, name: str, xy_merge, rgba, width_m: float, fill: bool = False) -> None:
+        pid = f"{PREFIX}{owner}:{name}"
+        shape = [tuple(map(float, p)) for p in to_net(self.frame, xy_merge)]
+        poly = self.api.polygon
+        own = self._shapes.setdefault(owner, set())
+        if pid in own:
+            poly.setShape(pid, shape)
+            poly.setColor(pid, rgba)
+            poly.setLineWidth(pid, width_m)
+        else:
+            poly.add(pid, shape, rgba, fill=fill, polygonType="cei-view", layer=LAYER + (0 if fill else 1),
+                     lineWidth=width_m)
+            own.add(pid)
+
+    def _keep_only(self, owner: str, names: set[str]) -> None:
+        """Remove the owner's polygons not drawn this step (e.g. a belief lane now below min_gamma)."""
+        own = self._shapes.get(owner, set())
+        for pid in sorted(own - {f"{PREFIX}{owner}:{n}" for n in names}):
+            self.api.polygon.remove(pid)
+            own.discard(pid)
+
+    def draw_driver(self, owner: str, role: str, state, driver) -> None:
+        """Plan, belief and risk gauge of one CEI driver (merge frame, its vehicle at ``state``)."""
+        drawn: set[str] = set()
+        rgb = ROLE_COLOURS[role]
+        plan = getattr(driver, "plan_states", None)
+        pts = ()
+        if plan is not None and len(plan) > 1:
+            ahead = np.hypot(plan[:, 0] - state[0], plan[:, 1] - state[1]) > 0.5 * self.vehicle.length_m
+            pts = plan[ahead, :2]
+            pts = np.vstack([pts[::self.options.plan_stride], pts[-1:]])
+        if plan is not None and len(pts) >= 2:
+            emergency = bool(getattr(driver, "emergency_last", False))
+            colour = (*EMERGENCY_COLOUR, 255) if emergency else (*rgb, 255)
+            self._polyline(owner, "plan", pts, colour, 0.6 if emergency else 0.3)
+            drawn.add("plan")
+        drawn |= self._draw_beliefs(owner, role, driver)
+        risk = perceived_risk(driver)
+        if math.isfinite(risk):
+            drawn |= self.draw_risk(owner, role, state, risk, float(driver.params.rho))
+        self._keep_only(owner, drawn)
+
+    def _draw_beliefs(self, owner: str, role: str, driver) -> set[str]:
+        drawn = set()
+        rgb = ROLE_COLOURS[role]
+        side = 1.0 if role == "merge" else -1.0  # right (+x) half of a lane for the merging driver
+        lw, step_s = self.lane_width_m, float(driver.step_s)
+        for k, belief in enumerate(beliefs_of(driver)):
+            for t, lane, mu, sigma, g in belief_bars(belief, self.options.lookahead_s, step_s, self.options.min_gamma):
+                xc = lane * lw + side * 0.22 * lw
+                half_w, half_l = 0.17 * lw, max(sigma, 0.5)
+                bar = [(xc - half_w, mu - half_l), (xc + half_w, mu - half_l), (xc + half_w, mu + half_l),
+                       (xc - half_w, mu + half_l)]
+                name = f"belief{k}:{t:g}:{lane}"
+                self._polyline(owner, name, bar, (*rgb, int(50 + 150 * g)), 0.0, fill=True)
+                tick = [(xc - 1.5 * half_w, mu), (xc + 1.5 * half_w, mu)]
+                self._polyline(owner, name + ":mu", tick, (*[int(0.6 * c) for c in rgb], 255), 0.25)
+                drawn |= {name, name + ":mu"}
+        return drawn
+
+    def draw_risk(self, owner: str, role: str, state, risk: float, rho: float) -> set[str]:
+        """The risk gauge of one vehicle (module docstring); returns the names drawn."""
+        x, y = float(state[0]), float(state[1])
+        side = 1.0 if role == "merge" else -1.0
+        xg = x + side * (0.5 * self.vehicle.width_m + 0.9)
+        length = 1.2 * self.vehicle.length_m  # stands for 1.5 rho
+        y0 = y - 0.5 * length
+        half = 0.3
+
+        def box(y_a, y_b):
+            return [(xg - half, y_a), (xg + half, y_a), (xg + half, y_b), (xg - half, y_b), (xg - half, y_a)]
+
+        fill = min(max(risk / rho, 0.0), 1.5) / 1.5 * length
+        self._polyline(owner, "risk:fill", box(y0, y0 + max(fill, 0.05))[:4],
+                       (*RISK_COLOURS[risk_level(risk, rho)], 255), 0.0, fill=True)
+        self._polyline(owner, "risk:box", box(y0, y0 + length), (60, 60, 60, 255), 0.08)
+        y_rho = y0 + length / 1.5
+        self._polyline(owner, "risk:rho", [(xg - 2 * half, y_rho), (xg + 2 * half, y_rho)], (0, 0, 0, 255), 0.15)
+        return {"risk:fill", "risk:box", "risk:rho"}
+
+    def forget(self, owner: str) -> None:
+        """Remove everything drawn for one vehicle (it left or was handed back)."""
+        existing = set(self.api.polygon.getIDList())
+        for pid in sorted(self._shapes.pop(owner, set())):
+            if pid in existing:
+                self.api.polygon.remove(pid)
+
+    def show(self, step: int, vehicles) -> None:
+        """One step of a run: follow ``vehicles`` ``[(id, role, state, driver)]``, draw, record.
+
+        Call after the vehicles are placed for the coming simulation step.
+        """
+        self.follow([state for _, _, state, _ in vehicles])
+        for vid, role, state, driver in vehicles:
+            self.draw_driver(vid, role, state, driver)
+        self.after_place(step)
+
+    # -- frames and lifecycle ----------------------------------------------------------------
+
+    def after_place(self, step: int) -> None:
+        """Ask for a frame of the coming simulation step when ``step`` is a recording step."""
+        o = self.options
+        if o.record_dir is None or step % o.record_every:
+            return
+        self.api.gui.screenshot(VIEW_ID, str(Path(o.record_dir) / f"frame_{step:06d}.png"))
+        self.frames_requested += 1
+
+    def close(self) -> None:
+        """Remove every drawing this view made."""
+        for owner in list(self._shapes):
+            self.forget(owner)
+
+    def drawn_ids(self) -> list[str]:
+        """Ids of the polygons this view holds now."""
+        return sorted(pid for own in self._shapes.values() for pid in own)
