@@ -1,4 +1,4 @@
-"""Command line: ``cei-sumo run | batch | traffic | report | net build``.
+"""Command line: ``cei-sumo run | batch | traffic | report | net build | replay | animate``.
 
 Bad input (a value out of range, a missing or malformed file, a network without a merge
 lane) prints one line naming what is wrong and exits with code 2; ``--debug`` shows the
@@ -138,6 +138,29 @@ def _traffic(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from .replay import load_run, replay
+
+    gui = args.gui or args.record is not None
+    view = _view_options(args) if gui else None
+    run = load_run(args.run)
+    result = replay(run, gui=gui, view=view)
+    print(f"replayed {result.steps} steps of {args.run}: SUMO positions within "
+          f"{result.max_position_error_m * 100:.3f} cm of the run's")
+    if args.record is not None:
+        print(f"wrote frames into {args.record}")
+    return 0
+
+
+def _animate(args: argparse.Namespace) -> int:
+    from .animate import animate
+
+    n = animate(args.frames, args.out, fps=args.fps, width=args.width or None)
+    size = Path(args.out).stat().st_size
+    print(f"wrote {args.out}: {n} frames, {size / 1e6:.2f} MB")
+    return 0
+
+
 def _batch(args: argparse.Namespace) -> int:
     from .batch import main as batch_main
 
@@ -219,6 +242,21 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-cei", action="store_true", help="leave the cei vehicles to SUMO's lane-change model")
     tr.add_argument("--gui", action="store_true", help="watch in sumo-gui (through TraCI)")
     tr.set_defaults(func=_traffic)
+
+    rp = sub.add_parser("replay", help="show a recorded run again from its trace (poses only, no solving)")
+    rp.add_argument("run", help="a cei-sumo run folder (trace.parquet) or a batch run, DIR/runs/<run_id>.parquet")
+    rp.add_argument("--gui", action="store_true", help="watch in sumo-gui (the view follows the pair)")
+    _add_view_options(rp)
+    rp.set_defaults(func=_replay)
+
+    an = sub.add_parser("animate", help="turn recorded frames (run/replay --record) into a GIF or MP4")
+    an.add_argument("frames", help="folder of frame_*.png")
+    an.add_argument("--out", required=True, help="merge.gif (Pillow) or merge.mp4 (needs imageio-ffmpeg)")
+    an.add_argument("--fps", type=float, default=10.0, help="frames per second (default 10: real time "
+                                                           "for frames every 5 steps of 0.02 s)")
+    an.add_argument("--width", type=int, default=640, help="frame width in pixels, aspect kept (default "
+                                                          "640; 0 = as recorded)")
+    an.set_defaults(func=_animate)
 
     rep = sub.add_parser("report", help="figures, regressions and the paper's numbers from batch results")
     rep.add_argument("results", nargs="+", help="batch results folder(s) with summary.parquet; several are "
