@@ -37,6 +37,10 @@ touched):
   is kept);
 - ``vehicle.setColor`` only if ``highlight`` is given (the previous colour is restored).
 
+With ``show=True`` the plugin also draws, for every driven vehicle, its plan, its beliefs and its
+perceived risk as polygons (ids ``cei-view:<vehicle id>:...``, :mod:`.sumo.view`; the README has
+the legend), removed at hand-back and on :meth:`CEIPlugin.detach`. It never moves the user's view.
+
 **Hand-back** (and :meth:`CEIPlugin.detach` for an armed vehicle) restores exactly those: the previous lane-change and speed modes, the colour, and
 ``setSpeed(id, -1)`` (SUMO's car-following model chooses the speed again); ``moveToXY`` is
 simply not called any more. A vehicle is handed back (:class:`HandBack`) when
@@ -220,7 +224,8 @@ class CEIPlugin:
                  merge_params: dict | None = None, through_params: dict | None = None,
                  max_others: int = DEFAULT_MAX_OTHERS, seed: int = 0, take_over_y_m: float = 0.0,
                  hand_back: HandBack = HandBack(), perception_range_m: float = 120.0,
-                 highlight: tuple | None = None, desired_speed_mps: float = DESIRED_SPEED_MPS):
+                 highlight: tuple | None = None, desired_speed_mps: float = DESIRED_SPEED_MPS,
+                 show: bool = False):
         self.ids = set(ids)
         self.vtypes = set(vtypes)
         if not self.ids and not self.vtypes:
@@ -233,6 +238,8 @@ class CEIPlugin:
         self.perception_range_m = float(perception_range_m)
         self.highlight = highlight
         self.desired_speed_mps = float(desired_speed_mps)
+        self.show = bool(show)
+        self.view = None
         self._overrides = {"merge": dict(merge_params or {}), "through": dict(through_params or {})}
         self.api = None
         self.frame: MergeFrame | None = None
@@ -274,6 +281,10 @@ class CEIPlugin:
         from .model.planner import Planner
 
         Planner.shared(self._params["merge"], self.bridge.step_s, n_others=self.max_others)  # built once, now
+        if self.show:
+            from .sumo.view import MergeView, ViewOptions
+
+            self.view = MergeView(conn, self.frame, ViewOptions(follow=False), self._params["merge"].vehicle)
         for vid in conn.vehicle.getIDList():
             self._consider(vid)
         if listen:
@@ -316,7 +327,10 @@ class CEIPlugin:
                 if vid in live:
                     self.api.vehicle.setLaneChangeMode(vid, saved["lane_change_mode"])
             self._armed.clear()
+            if self.view is not None:
+                self.view.close()
         finally:
+            self.view = None
             api, lid = self.api, self._listener_id
             self.api = None
             self._listener_id = None
@@ -395,15 +409,25 @@ class CEIPlugin:
             return
         for vid, d in self.driven.items():
             states[vid] = d.state  # our model is the truth for driven vehicles
+        accel = {vid: d.accel_mps2 for vid, d in self.driven.items()}  # also of those handed back now
         for vid in list(self.driven):
             reason = self._hand_back_reason(self.driven[vid])
             if reason:
                 self._hand_back(vid, reason)
-        accel = {vid: d.accel_mps2 for vid, d in self.driven.items()}
         for d in self.driven.values():
             self._decide(d, states, accel)
         for d in self.driven.values():
             self._advance(d)
+        if self.view is not None:
+            self._show()
+
+    def _show(self) -> None:
+        """``show=True``: draw each driven vehicle's plan, beliefs and risk (not in the hand-over phase)."""
+        for vid, d in self.driven.items():
+            if d.handover_since_s is None:
+                self.view.draw_driver(vid, d.role, d.state, d.driver)
+            else:
+                self.view.forget(vid)
 
     def _read_area(self) -> dict[str, np.ndarray]:
         """Merge-frame ``(x, y, heading, speed, accel, length)`` of every vehicle near the merge."""
@@ -569,6 +593,8 @@ class CEIPlugin:
 
     def _hand_back(self, vid: str, reason: str) -> None:
         d = self.driven.pop(vid)
+        if self.view is not None:
+            self.view.forget(vid)
         self.bridge.controlled.pop(vid, None)
         rec = d.record
         rec.hand_back_t_s, rec.hand_back_y_m, rec.hand_back_speed_mps = self.time_s, float(d.state[1]), float(d.state[3])
@@ -581,6 +607,8 @@ class CEIPlugin:
 
     def _drop(self, vid: str) -> None:
         d = self.driven.pop(vid)
+        if self.view is not None:
+            self.view.forget(vid)
         self.bridge.controlled.pop(vid, None)
         d.record.hand_back_reason = "left"
         d.record.hand_back_t_s = self.time_s

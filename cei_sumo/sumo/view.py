@@ -5,9 +5,10 @@ connection the bridge holds) and only *reads* the drivers (``plan_states``, ``em
 ``last_belief``, the trace row's risk parts): a run with a view is the same run as without.
 
 **The view.** :meth:`MergeView.follow` centres sumo-gui's view on the vehicles of interest and
-zooms so that all of them fit with ``margin_behind_m`` / ``margin_ahead_m`` around them, never
-closer than ``min_width_m`` nor farther than ``max_width_m`` of road across the window (at the
-default 1280 px and 200 m, a 4.4 m x 1.8 m car covers ~320 px). The width follows the vehicles
+zooms so that all of them fit with ``margin_behind_m`` / ``margin_ahead_m`` around them, with
+at least ``min_width_m`` of road across the window, within ``min_px_per_m`` .. ``max_px_per_m``
+(a 4.4 m x 1.8 m car covers at least ~790 px, whatever the window size; in a 1280 px window
+110-127 m of road are shown). The width follows the vehicles
 at once when they draw apart and shrinks back slowly (``shrink_per_step``), so the picture does
 not pump. The view is rotated so that the driving direction points to the right.
 
@@ -15,11 +16,12 @@ not pump. The view is rotated so that the driving direction points to the right.
 orange, through blue; :data:`cei_sumo.controller.PAIR_COLOURS`):
 
 - **plan**: a line through the planned centre positions (merge frame ``plan_states[1:]``, every
-  ``plan_stride`` th point) over its whole horizon, redrawn every step (so on every replan);
+  ``plan_stride`` th point) over its whole horizon, in a darker shade of the role colour,
+  redrawn every step (so on every replan);
   an **emergency plan** is drawn red and thicker;
 - **belief** about each perceived vehicle at ``lookahead_s`` (1, 2, 3 s): per lane whose weight
   ``gamma >= min_gamma`` a translucent bar from ``mu - sigma`` to ``mu + sigma`` along the lane
-  (opacity grows with ``gamma``, eqs. 3-7) and a cross tick at ``mu``; the merging driver's bars
+  (opacity grows with ``gamma``, eqs. 3-7) and a dark cross tick at ``mu``; the merging driver's bars
   lie on the right half of a lane, the through driver's on the left half;
 - **perceived risk** ``max(R_col, R_bound, R_cross)`` of the executed plan against ``rho``
   (eqs. 8-10): a gauge beside the vehicle (outside, on its own side), an outlined box whose
@@ -46,10 +48,14 @@ import numpy as np
 VIEW_ID = "View #0"
 PREFIX = "cei-view:"
 ROLE_COLOURS = {"merge": (255, 140, 0), "through": (30, 110, 255)}
-"""Role colours (RGB) of drawings; the same as the vehicles' (controller.PAIR_COLOURS)."""
+"""Role colours (RGB): the vehicles' (controller.PAIR_COLOURS); beliefs are drawn in them, translucent."""
+PLAN_COLOURS = {"merge": (190, 80, 0), "through": (0, 50, 170)}
+"""Plan lines: a darker shade of the role colour (a line is never mistaken for the vehicle)."""
 EMERGENCY_COLOUR = (220, 0, 0)
 RISK_COLOURS = ((40, 170, 60), (245, 190, 0), (220, 0, 0))
 """Risk gauge fill: ``R <= 0.75 rho`` (planning bound), ``<= rho``, ``> rho``."""
+CANVAS_MARGIN_PX = 10
+"""sumo-gui's drawing area is this much narrower than its window (frames: ~W-10 x H-186 px)."""
 LAYER = 10.0
 """Shape layer of the drawings (above the road; sumo-gui draws vehicles above shapes)."""
 
@@ -79,9 +85,11 @@ class ViewOptions:
     follow: bool = True
     """Centre and zoom the view on the vehicles (off in a user's own sumo-gui by default)."""
     min_width_m: float = 110.0
-    """Least road length shown across the window, m."""
-    max_width_m: float = 220.0
-    """Most road length shown across the window, m (vehicles stay hundreds of px large)."""
+    """Least road length shown across the window (unless ``max_px_per_m`` forbids), m."""
+    min_px_per_m: float = 10.0
+    """Farthest zoom, px per m: a 4.4 m x 1.8 m car still covers ~790 px."""
+    max_px_per_m: float = 14.0
+    """Closest zoom, px per m."""
     margin_behind_m: float = 10.0
     """Road shown behind the last vehicle's rear, m."""
     margin_ahead_m: float = 45.0
@@ -198,7 +206,8 @@ class MergeView:
         ys = [float(s[1]) for s in states]
         lo = min(ys) - half - o.margin_behind_m
         hi = max(ys) + half + o.margin_ahead_m
-        wanted = float(np.clip(hi - lo, o.min_width_m, o.max_width_m))
+        canvas_px = self.options.window_px[0] - CANVAS_MARGIN_PX
+        wanted = float(np.clip(max(hi - lo, o.min_width_m), canvas_px / o.max_px_per_m, canvas_px / o.min_px_per_m))
         if self._width_m is None or wanted > self._width_m:
             self._width_m = wanted
         else:
@@ -244,7 +253,7 @@ class MergeView:
             pts = np.vstack([pts[::self.options.plan_stride], pts[-1:]])
         if plan is not None and len(pts) >= 2:
             emergency = bool(getattr(driver, "emergency_last", False))
-            colour = (*EMERGENCY_COLOUR, 255) if emergency else (*rgb, 255)
+            colour = (*EMERGENCY_COLOUR, 255) if emergency else (*PLAN_COLOURS[role], 255)
             self._polyline(owner, "plan", pts, colour, 0.6 if emergency else 0.3)
             drawn.add("plan")
         drawn |= self._draw_beliefs(owner, role, driver)
@@ -275,10 +284,10 @@ class MergeView:
         """The risk gauge of one vehicle (module docstring); returns the names drawn."""
         x, y = float(state[0]), float(state[1])
         side = 1.0 if role == "merge" else -1.0
-        xg = x + side * (0.5 * self.vehicle.width_m + 0.9)
+        xg = x + side * (0.5 * self.vehicle.width_m + 1.0)
         length = 1.2 * self.vehicle.length_m  # stands for 1.5 rho
         y0 = y - 0.5 * length
-        half = 0.3
+        half = 0.45
 
         def box(y_a, y_b):
             return [(xg - half, y_a), (xg + half, y_a), (xg + half, y_b), (xg - half, y_b), (xg - half, y_a)]
@@ -288,7 +297,7 @@ class MergeView:
                        (*RISK_COLOURS[risk_level(risk, rho)], 255), 0.0, fill=True)
         self._polyline(owner, "risk:box", box(y0, y0 + length), (60, 60, 60, 255), 0.08)
         y_rho = y0 + length / 1.5
-        self._polyline(owner, "risk:rho", [(xg - 2 * half, y_rho), (xg + 2 * half, y_rho)], (0, 0, 0, 255), 0.15)
+        self._polyline(owner, "risk:rho", [(xg - 1.5 * half, y_rho), (xg + 1.5 * half, y_rho)], (0, 0, 0, 255), 0.2)
         return {"risk:fill", "risk:box", "risk:rho"}
 
     def forget(self, owner: str) -> None:
