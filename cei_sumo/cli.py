@@ -61,8 +61,8 @@ def _run(args: argparse.Namespace) -> int:
         name, _, rest = str(exc).partition(":")
         option = options.get(name) or RUN_OPTION_OF_FIELD.get(name, name)
         raise InputError(f"{option}:{rest}") from exc
-    view = _view_options(args) if config.gui else None
-    result = run(config, view=view)
+    view = _view_options(args)  # checked also without a window
+    result = run(config, view=view if config.gui else None)
     result.write(args.out)
     print(describe(result.summary))
     if args.record is not None:
@@ -142,9 +142,9 @@ def _replay(args: argparse.Namespace) -> int:
     from .replay import load_run, replay
 
     gui = args.gui or args.record is not None
-    view = _view_options(args) if gui else None
+    view = _view_options(args)
     run = load_run(args.run)
-    result = replay(run, gui=gui, view=view)
+    result = replay(run, gui=gui, view=view if gui else None)
     print(f"replayed {result.steps} steps of {args.run}: SUMO positions within "
           f"{result.max_position_error_m * 100:.3f} cm of the run's")
     if args.record is not None:

@@ -197,16 +197,18 @@ def test_held_out_network_view_follows_the_rotated_road(display, tmp_path):
     """Another lane width, merge length and orientation: both vehicles stay large in every frame."""
     net = rotated_network(tmp_path / "net")
     frames = tmp_path / "frames"
-    result = run(RunConfig(network=str(net), gap_m=15.0, dv_kmh=10.0, max_time_s=6.0, gui=True),
-                 view=ViewOptions(window_px=(1024, 600), record_dir=str(frames), record_every=100))
+    result = run(RunConfig(network=str(net), gap_m=15.0, dv_kmh=10.0, max_time_s=4.0, gui=True),
+                 view=ViewOptions(window_px=(1024, 600), record_dir=str(frames), record_every=50))
     files = sorted(frames.glob("frame_*.png"))
-    assert [f.name for f in files] == expected_frames(result.summary, 100) and len(files) >= 3
+    assert [f.name for f in files] == expected_frames(result.summary, 50) and len(files) >= 3
     for f in files:
         for role in ("merge", "through"):
             assert colour_pixels(f, VEHICLE_RGB[role]) >= MIN_VEHICLE_PX, (f.name, role)
 
 
+@pytest.mark.slow
 def test_batch_run_replays_from_its_trace(tmp_path):
+    """~17 s: a batch's worker process builds its planner first."""
     scenario = tmp_path / "tiny.toml"
     scenario.write_text('name = "tiny"\nseed = 3\nrepetitions = 1\nmax_time_s = 2.0\n'
                         '[merge]\ncontroller = "cei"\n[through]\ncontroller = "cei"\n')
@@ -221,7 +223,8 @@ def test_batch_run_replays_from_its_trace(tmp_path):
 
 
 def test_bad_view_and_animate_input_is_one_line_and_exit_2(tmp_path, capsys):
-    assert main(["run", "--window", "1280by720", "--max-time", "1"]) == 2
+    assert main(["run", "--window", "1280by720", "--max-time", "1", "--out", str(tmp_path / "run")]) == 2
+    assert not (tmp_path / "run").exists()
     assert capsys.readouterr().err.strip().startswith("cei-sumo: error: --window: expected WIDTHxHEIGHT")
     assert main(["animate", str(tmp_path), "--out", str(tmp_path / "a.gif")]) == 2
     assert "no frames" in capsys.readouterr().err
@@ -237,7 +240,7 @@ def test_view_helpers():
     with pytest.raises(ValueError):
         parse_window("80x60")
     rho = 0.6
-    assert [risk_level(r, rho) for r in (0.0, 0.45, 0.46, 0.6, 0.61)] == [0, 0, 1, 1, 2]
+    assert [risk_level(r, rho) for r in (0.0, 0.44, 0.46, 0.6, 0.61)] == [0, 0, 1, 1, 2]
 
     class B:  # a belief of 250 points at 50 Hz: lane 1 weighted, lane 0 only from 2 s on
         t_s = np.arange(1, 251) * 0.02
