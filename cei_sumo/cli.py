@@ -62,7 +62,7 @@ def _run(args: argparse.Namespace) -> int:
         option = options.get(name) or RUN_OPTION_OF_FIELD.get(name, name)
         raise InputError(f"{option}:{rest}") from exc
     view = _view_options(args)  # checked also without a window
-    result = run(config, view=view if config.gui else None)
+    result = _gui_attempts(lambda: run(config, view=view if config.gui else None), "the run")
     result.write(args.out)
     print(describe(result.summary))
     if args.record is not None:
@@ -84,6 +84,27 @@ def _view_options(args: argparse.Namespace):
     if args.record is not None and Path(args.record).exists() and not Path(args.record).is_dir():
         raise InputError(f"--record: not a folder: {args.record}")
     return ViewOptions(window_px=window, record_dir=args.record, record_every=args.record_every)
+
+
+GUI_ATTEMPTS = 3
+"""How often ``run`` / ``replay`` try again after a recording sumo-gui hung (cei_sumo.sumo.view)."""
+
+
+def _gui_attempts(fn, what: str):
+    """``fn()``, again (up to :data:`GUI_ATTEMPTS` times) when its sumo-gui hung taking a frame."""
+    from .sumo.view import take_hang
+
+    for attempt in range(1, GUI_ATTEMPTS + 1):
+        try:
+            return fn()
+        except Exception as exc:
+            if not take_hang():
+                raise
+            if attempt == GUI_ATTEMPTS:
+                raise RuntimeError(f"sumo-gui hung taking a frame {GUI_ATTEMPTS} times "
+                                   "(eclipse-sumo/sumo#10874)") from exc
+            print(f"cei-sumo: sumo-gui hung taking a frame (eclipse-sumo/sumo#10874); {what} again "
+                  f"({attempt + 1}/{GUI_ATTEMPTS})", file=sys.stderr)
 
 
 def _add_view_options(p: argparse.ArgumentParser) -> None:
@@ -144,7 +165,7 @@ def _replay(args: argparse.Namespace) -> int:
     gui = args.gui or args.record is not None
     view = _view_options(args)
     run = load_run(args.run)
-    result = replay(run, gui=gui, view=view if gui else None)
+    result = _gui_attempts(lambda: replay(run, gui=gui, view=view if gui else None), "the replay")
     print(f"replayed {result.steps} steps of {args.run}: SUMO positions within "
           f"{result.max_position_error_m * 100:.3f} cm of the run's")
     if args.record is not None:

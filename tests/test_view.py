@@ -14,6 +14,7 @@ import math
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -252,3 +253,42 @@ def test_view_helpers():
     assert [(t, lane) for t, lane, *_ in bars] == [(1.0, 1), (2.0, 0), (2.0, 1), (3.0, 0), (3.0, 1)]
     t, lane, mu, sigma, g = bars[1]
     assert mu == pytest.approx(50.0) and sigma == pytest.approx(1.0) and g == 0.5
+
+
+def _sumo_gui_children() -> list[int]:
+    """Pids of sumo-gui processes started by this process."""
+    me, out = os.getpid(), []
+    for d in Path("/proc").iterdir():
+        try:
+            stat = (d / "stat").read_text()
+        except (OSError, ValueError):
+            continue
+        name, ppid = stat[stat.index("(") + 1:stat.rindex(")")], int(stat[stat.rindex(")") + 2:].split()[1])
+        if ppid == me and name.startswith("sumo-gui"):
+            out.append(int(d.name))
+    return out
+
+
+def test_a_hung_recording_sumo_gui_is_killed_and_reported(recorded, tmp_path):
+    """sumo-gui frozen (SIGSTOP, as in the upstream screenshot hang): the watchdog ends the run."""
+    import signal
+    import threading
+
+    from cei_sumo.sumo.view import take_hang
+
+    assert not take_hang()  # the recorded run did not hang
+
+    def freeze():
+        time.sleep(3.0)
+        for pid in _sumo_gui_children():
+            os.kill(pid, signal.SIGSTOP)
+
+    threading.Thread(target=freeze, daemon=True).start()
+    t0 = time.monotonic()
+    with pytest.raises(Exception):
+        run(RunConfig(network=recorded[1].summary["config"]["network"], max_time_s=7.0, gui=True),
+            view=ViewOptions(record_dir=str(tmp_path / "frames"), hang_timeout_s=3.0))
+    assert take_hang() and not take_hang()
+    assert time.monotonic() - t0 < 60
+    assert not _sumo_gui_children() or all(
+        Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z" for pid in _sumo_gui_children())

@@ -35,11 +35,20 @@ when the frame changes). Every polygon and POI this view adds has an id starting
 **Frames.** With ``record_dir``, :meth:`MergeView.after_place` asks sumo-gui for a screenshot
 every ``record_every`` steps (``gui.screenshot``: written at the end of the next simulation
 step), named ``frame_<step>.png``.
+
+**A hung sumo-gui.** sumo-gui sometimes never finishes a simulation step in which a TraCI
+screenshot was asked for (seen here once in ~12 recorded runs, under load; upstream
+eclipse-sumo/sumo#10874, open). While recording, a watchdog thread kills the sumo-gui process
+when no step has come back for ``hang_timeout_s`` of wall time (a liveness guard only: it never
+changes a result); the run then fails and :func:`take_hang` says why, so that the command can
+run it again (a run is a function of its configuration).
 """
 
 from __future__ import annotations
 
 import math
+import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,6 +114,9 @@ class ViewOptions:
     plan_stride: int = 5
     """Every this many plan points is a vertex of the plan line (0.1 s at 50 Hz)."""
 
+    hang_timeout_s: float = 120.0
+    """Wall time without a finished step after which a recording sumo-gui counts as hung, s."""
+
     def __post_init__(self):
         if self.record_every < 1:
             raise ValueError(f"record_every: expected an integer >= 1, got {self.record_every!r}")
@@ -113,6 +125,38 @@ class ViewOptions:
         """sumo-gui options for this view: the window size and position."""
         w, h = self.window_px
         return ["--window-size", f"{w},{h}", "--window-pos", "0,0"]
+
+
+_HUNG = threading.Event()
+
+
+def take_hang() -> bool:
+    """Whether a watchdog killed a hung sumo-gui since the last call (and forget it)."""
+    hung = _HUNG.is_set()
+    _HUNG.clear()
+    return hung
+
+
+class _Watchdog:
+    """Kills the sumo-gui behind ``api`` when :meth:`alive` has not been called for ``timeout_s``."""
+
+    def __init__(self, api, timeout_s: float):
+        self.process = getattr(api, "_process", None)  # traci.Connection keeps its sumo-gui Popen
+        self.timeout_s = timeout_s
+        self.last = time.monotonic()
+        self.stop = threading.Event()
+        if self.process is not None:
+            threading.Thread(target=self._watch, daemon=True, name="cei-view-watchdog").start()
+
+    def alive(self) -> None:
+        self.last = time.monotonic()
+
+    def _watch(self) -> None:
+        while not self.stop.wait(1.0):
+            if time.monotonic() - self.last > self.timeout_s and self.process.poll() is None:
+                _HUNG.set()
+                self.process.kill()
+                return
 
 
 def to_net(frame, xy_merge) -> np.ndarray:
@@ -181,8 +225,10 @@ class MergeView:
         self._width_m: float | None = None
         self._zoom_times_width: float | None = None
         self.frames_requested = 0
+        self._watchdog = None
         if options.record_dir is not None:
             Path(options.record_dir).mkdir(parents=True, exist_ok=True)
+            self._watchdog = _Watchdog(api, options.hang_timeout_s)
 
     # -- camera ------------------------------------------------------------------------------
 
@@ -258,16 +304,20 @@ class MergeView:
             drawn.add("plan")
         drawn |= self._draw_beliefs(owner, role, driver)
         risk = perceived_risk(driver)
-        if math.isfinite(risk):
-            drawn |= self.draw_risk(owner, role, state, risk, float(driver.params.rho))
+        rho = getattr(getattr(driver, "params", None), "rho", None)
+        if math.isfinite(risk) and rho is not None:
+            drawn |= self.draw_risk(owner, role, state, risk, float(rho))
         self._keep_only(owner, drawn)
 
     def _draw_beliefs(self, owner: str, role: str, driver) -> set[str]:
         drawn = set()
         rgb = ROLE_COLOURS[role]
         side = 1.0 if role == "merge" else -1.0  # right (+x) half of a lane for the merging driver
+        beliefs = beliefs_of(driver)
+        if not beliefs:  # not a CEI driver (keep-lane, SUMO-driven) or before its first step
+            return drawn
         lw, step_s = self.lane_width_m, float(driver.step_s)
-        for k, belief in enumerate(beliefs_of(driver)):
+        for k, belief in enumerate(beliefs):
             for t, lane, mu, sigma, g in belief_bars(belief, self.options.lookahead_s, step_s, self.options.min_gamma):
                 xc = lane * lw + side * 0.22 * lw
                 half_w, half_l = 0.17 * lw, max(sigma, 0.5)
@@ -322,13 +372,17 @@ class MergeView:
     def after_place(self, step: int) -> None:
         """Ask for a frame of the coming simulation step when ``step`` is a recording step."""
         o = self.options
+        if self._watchdog is not None:
+            self._watchdog.alive()
         if o.record_dir is None or step % o.record_every:
             return
         self.api.gui.screenshot(VIEW_ID, str(Path(o.record_dir) / f"frame_{step:06d}.png"))
         self.frames_requested += 1
 
     def close(self) -> None:
-        """Remove every drawing this view made."""
+        """Remove every drawing this view made (and stop the watchdog)."""
+        if self._watchdog is not None:
+            self._watchdog.stop.set()
         for owner in list(self._shapes):
             self.forget(owner)
 
