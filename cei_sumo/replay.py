@@ -187,18 +187,22 @@ def replay(run: RecordedRun, gui: bool = False, view=None) -> Replay:
                 else:
                     bridge.remove(role)
             if watch is not None:
-                _show(watch, k, shown, run.rho)
+                _show(watch, k, shown, run.rho, record=len(shown) == len(roles))
             bridge.step()
         if watch is not None:
             watch.close()
     return Replay(steps=len(times), max_position_error_m=err_sumo, max_model_error_m=err_model)
 
 
-def _show(watch, k: int, shown, rho: dict) -> None:
-    """Follow the replayed vehicles and draw each one's recorded perceived risk."""
+def _show(watch, k: int, shown, rho: dict, record: bool) -> None:
+    """Follow the replayed vehicles, draw each one's recorded perceived risk, record a frame
+    while every vehicle is in SUMO."""
     watch.follow([state for _, state, _ in shown])
+    for owner in sorted(set(watch.owners()) - {role for role, _, _ in shown}):
+        watch.forget(owner)
     for role, state, row in shown:
         parts = [float(row[c]) for c in RISK_COLUMNS if c in row.index and pd.notna(row[c])]
         if parts and math.isfinite(rho.get(role, math.nan)):
             watch.draw_risk(role, role, state, max(parts), rho[role])
-    watch.after_place(k)
+    if record:
+        watch.after_place(k)

@@ -354,7 +354,8 @@ def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict,
                 break
             pair.advance()
             if watch is not None:
-                watch.show(k, [(role, role, cv.state, cv.driver) for role, cv in zip(ROLES, pair.vehicles)])
+                shown = [(role, role, cv.state, cv.driver) for role, cv in zip(ROLES, pair.vehicles) if pair.in_sumo(cv)]
+                watch.show(k, shown, record=len(shown) == len(ROLES))
             bridge.step()
         if watch is not None:
             watch.close()

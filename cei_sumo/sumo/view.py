@@ -13,11 +13,13 @@ at once when they draw apart and shrinks back slowly (``shrink_per_step``), so t
 not pump. The view is rotated so that the driving direction points to the right.
 
 **What is drawn** (the legend in the README), per CEI driver, in its role colour (merging
-orange, through blue; :data:`cei_sumo.controller.PAIR_COLOURS`):
+orange, through blue; :data:`cei_sumo.controller.PAIR_COLOURS`; in a run or replay, a
+SUMO-driven vehicle of the pair gets its role colour too):
 
 - **plan**: a line through the planned centre positions (merge frame ``plan_states[1:]``, every
   ``plan_stride`` th point) over its whole horizon, in a darker shade of the role colour,
-  redrawn every step (so on every replan);
+  redrawn every step (so on every replan); the merging driver's line 0.2 m right of the planned
+  centres, the through driver's 0.2 m left, so that two plans in one lane both stay visible;
   an **emergency plan** is drawn red and thicker;
 - **belief** about each perceived vehicle at ``lookahead_s`` (1, 2, 3 s): per lane whose weight
   ``gamma >= min_gamma`` a translucent bar from ``mu - sigma`` to ``mu + sigma`` along the lane
@@ -60,6 +62,9 @@ ROLE_COLOURS = {"merge": (255, 140, 0), "through": (30, 110, 255)}
 """Role colours (RGB): the vehicles' (controller.PAIR_COLOURS); beliefs are drawn in them, translucent."""
 PLAN_COLOURS = {"merge": (190, 80, 0), "through": (0, 50, 170)}
 """Plan lines: a darker shade of the role colour (a line is never mistaken for the vehicle)."""
+PLAN_OFFSET_M = {"merge": 0.2, "through": -0.2}
+"""Plan lines are drawn this far to the right (+x) / left of the planned centres, m: two plans in
+one lane lie side by side instead of one hiding the other."""
 EMERGENCY_COLOUR = (220, 0, 0)
 RISK_COLOURS = ((40, 170, 60), (245, 190, 0), (220, 0, 0))
 """Risk gauge fill: ``R <= 0.75 rho`` (planning bound), ``<= rho``, ``> rho``."""
@@ -226,6 +231,7 @@ class MergeView:
         self._zoom_times_width: float | None = None
         self.frames_requested = 0
         self._watchdog = None
+        self._coloured: set[str] = set()
         if options.record_dir is not None:
             Path(options.record_dir).mkdir(parents=True, exist_ok=True)
             self._watchdog = _Watchdog(api, options.hang_timeout_s)
@@ -297,6 +303,7 @@ class MergeView:
             ahead = np.hypot(plan[:, 0] - state[0], plan[:, 1] - state[1]) > 0.5 * self.vehicle.length_m
             pts = plan[ahead, :2]
             pts = np.vstack([pts[::self.options.plan_stride], pts[-1:]])
+            pts = pts + np.array([PLAN_OFFSET_M[role], 0.0])
         if plan is not None and len(pts) >= 2:
             emergency = bool(getattr(driver, "emergency_last", False))
             colour = (*EMERGENCY_COLOUR, 255) if emergency else (*PLAN_COLOURS[role], 255)
@@ -357,15 +364,35 @@ class MergeView:
             if pid in existing:
                 self.api.polygon.remove(pid)
 
-    def show(self, step: int, vehicles) -> None:
+    def show(self, step: int, vehicles, record: bool = True) -> None:
         """One step of a run: follow ``vehicles`` ``[(id, role, state, driver)]``, draw, record.
 
+        ``vehicles`` are those in SUMO now (drawings of any other are removed); each gets its role
+        colour if it has another (a SUMO-driven baseline vehicle). ``record=False``: no frame (the
+        run passes it once a vehicle has left the network, so that every frame shows both).
         Call after the vehicles are placed for the coming simulation step.
         """
+        present = {vid for vid, _, _, _ in vehicles}
+        for owner in sorted(set(self._shapes) - present):
+            self.forget(owner)
         self.follow([state for _, _, state, _ in vehicles])
         for vid, role, state, driver in vehicles:
+            self._colour(vid, role)
             self.draw_driver(vid, role, state, driver)
-        self.after_place(step)
+        if record:
+            self.after_place(step)
+        elif self._watchdog is not None:
+            self._watchdog.alive()
+
+    def _colour(self, vid: str, role: str) -> None:
+        if vid in self._coloured:
+            return
+        rgba = (*ROLE_COLOURS[role], 255)
+        veh = self.api.vehicle
+        if vid in veh.getIDList():
+            if tuple(veh.getColor(vid)) != rgba:
+                veh.setColor(vid, rgba)
+            self._coloured.add(vid)
 
     # -- frames and lifecycle ----------------------------------------------------------------
 
@@ -385,6 +412,10 @@ class MergeView:
             self._watchdog.stop.set()
         for owner in list(self._shapes):
             self.forget(owner)
+
+    def owners(self) -> list[str]:
+        """Vehicle ids that have drawings now."""
+        return sorted(self._shapes)
 
     def drawn_ids(self) -> list[str]:
         """Ids of the polygons this view holds now."""
