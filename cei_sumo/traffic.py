@@ -217,6 +217,7 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
                 from .plugin import CEIPlugin
 
                 opts = dict(config.cei)
+                opts.setdefault("show", gui)  # sumo-gui: draw the CEI drivers' plans, beliefs and risk
                 t0 = time.perf_counter()
                 plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
                 build_s = time.perf_counter() - t0

@@ -39,7 +39,7 @@ every ``record_every`` steps (``gui.screenshot``: written at the end of the next
 step), named ``frame_<step>.png``.
 
 **A hung sumo-gui.** sumo-gui sometimes never finishes a simulation step in which a TraCI
-screenshot was asked for (seen here once in ~12 recorded runs, under load; upstream
+screenshot was asked for (seen here once in ~25 recorded runs, under load; upstream
 eclipse-sumo/sumo#10874, open). While recording, a watchdog thread kills the sumo-gui process
 when no step has come back for ``hang_timeout_s`` of wall time (a liveness guard only: it never
 changes a result); the run then fails and :func:`take_hang` says why, so that the command can
