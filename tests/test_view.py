@@ -292,3 +292,41 @@ def test_a_hung_recording_sumo_gui_is_killed_and_reported(recorded, tmp_path):
     assert time.monotonic() - t0 < 60
     assert not _sumo_gui_children() or all(
         Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z" for pid in _sumo_gui_children())
+
+
+def test_drawings_of_a_cei_driver_in_libsumo_plan_emergency_belief_risk_and_removal():
+    """The drawing itself, without a window (polygons work in libsumo too): one real CEI driver."""
+    import libsumo
+
+    from cei_sumo.model.driver import CEIDriver
+    from cei_sumo.params import DriverParams
+    from cei_sumo.sumo.bridge import sumo_binary
+    from cei_sumo.sumo.network import read_merge_network
+    from cei_sumo.sumo.view import EMERGENCY_COLOUR, MergeView, RISK_COLOURS
+
+    frame = read_merge_network(default_network())
+    libsumo.start([sumo_binary(), "-n", frame.net_file, "--no-step-log", "true"])
+    try:
+        driver = CEIDriver(DriverParams(is_merging=True, rho=0.625), np.random.default_rng(1), 27.8)
+        own, other = np.array([3.5, 120.0, math.pi / 2, 19.5]), np.array([0.0, 95.6, math.pi / 2, 27.8])
+        driver.step(own, other, 0.0)
+        view = MergeView(libsumo, frame, ViewOptions(follow=False))
+        view.draw_driver("m", "merge", own, driver)
+        ids = set(libsumo.polygon.getIDList())
+        assert f"{PREFIX}m:plan" in ids and f"{PREFIX}m:risk:fill" in ids
+        assert tuple(libsumo.polygon.getColor(f"{PREFIX}m:plan"))[:3] == PLAN_COLOURS["merge"]
+        assert tuple(libsumo.polygon.getColor(f"{PREFIX}m:risk:fill"))[:3] == RISK_COLOURS[0]  # calm
+        bars = belief_bars(driver.last_belief, (1.0, 2.0, 3.0), driver.step_s, 0.05)
+        assert {f"{PREFIX}m:belief0:{t:g}:{lane}" for t, lane, *_ in bars} == {
+            p for p in ids if p.startswith(f"{PREFIX}m:belief") and not p.endswith(":mu")}
+        shape = np.array(libsumo.polygon.getShape(f"{PREFIX}m:plan"))
+        planned = frame.to_net(driver.plan_states[1:, :2] + [0.2, 0.0])
+        assert np.min(np.hypot(*(planned[:, None, :] - shape[None, :, :]).transpose(2, 0, 1)), axis=0).max() < 1e-3
+        driver._emergency(own, driver.last_belief)  # the model's own emergency plan
+        view.draw_driver("m", "merge", own, driver)
+        assert tuple(libsumo.polygon.getColor(f"{PREFIX}m:plan"))[:3] == EMERGENCY_COLOUR
+        assert libsumo.polygon.getLineWidth(f"{PREFIX}m:plan") > 0.5
+        view.close()
+        assert not [p for p in libsumo.polygon.getIDList() if p.startswith(PREFIX)]
+    finally:
+        libsumo.close()

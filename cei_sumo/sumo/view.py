@@ -70,7 +70,7 @@ RISK_COLOURS = ((40, 170, 60), (245, 190, 0), (220, 0, 0))
 """Risk gauge fill: ``R <= 0.75 rho`` (planning bound), ``<= rho``, ``> rho``."""
 CANVAS_MARGIN_PX = 10
 """sumo-gui's drawing area is this much narrower than its window (frames: ~W-10 x H-186 px)."""
-LAYER = 10.0
+LAYER = 10
 """Shape layer of the drawings (above the road; sumo-gui draws vehicles above shapes)."""
 
 
