@@ -284,7 +284,7 @@ class CEIPlugin:
         if self.show:
             from .sumo.view import MergeView, ViewOptions
 
-            self.view = MergeView(conn, self.frame, ViewOptions(follow=False), self._params["merge"].vehicle)
+            self.view = MergeView(conn, self.frame, ViewOptions(follow=False, watchdog=False), self._params["merge"].vehicle)
         for vid in conn.vehicle.getIDList():
             self._consider(vid)
         if listen:

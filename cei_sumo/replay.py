@@ -197,6 +197,8 @@ def replay(run: RecordedRun, gui: bool = False, view=None) -> Replay:
 def _show(watch, k: int, shown, rho: dict, record: bool) -> None:
     """Follow the replayed vehicles, draw each one's recorded perceived risk, record a frame
     while every vehicle is in SUMO."""
+    if not watch.due(k, record):
+        return
     watch.follow([state for _, state, _ in shown])
     for owner in sorted(set(watch.owners()) - {role for role, _, _ in shown}):
         watch.forget(owner)

@@ -38,12 +38,16 @@ when the frame changes). Every polygon and POI this view adds has an id starting
 every ``record_every`` steps (``gui.screenshot``: written at the end of the next simulation
 step), named ``frame_<step>.png``.
 
-**A hung sumo-gui.** sumo-gui sometimes never finishes a simulation step in which a TraCI
-screenshot was asked for (seen here once in ~25 recorded runs, under load; upstream
-eclipse-sumo/sumo#10874, open). While recording, a watchdog thread kills the sumo-gui process
-when no step has come back for ``hang_timeout_s`` of wall time (a liveness guard only: it never
-changes a result); the run then fails and :func:`take_hang` says why, so that the command can
-run it again (a run is a function of its configuration).
+**A hung sumo-gui.** sumo-gui 1.28 sometimes never finishes a simulation step while it is
+driven through TraCI and drawn to: seen twice here in ~30 runs on a machine loaded 4-5x over its
+cores, once recording, once only watching; both times its main and simulation threads spin in
+FOX's locking code (gdb), a deadlock inside sumo-gui (compare eclipse-sumo/sumo#10874, open).
+To make it rarer the view sends few commands: camera and drawings every ``update_every`` steps
+(and on every frame), colours and widths only when they change. To recover, a watchdog thread
+kills the sumo-gui process when no step has come back for ``hang_timeout_s`` of wall time (a
+liveness guard only: it never changes a result); the run then fails and :func:`take_hang` says
+why, so that the command can run it again (a run is a function of its configuration). The
+plugin's view (a user's own sumo-gui) has no watchdog.
 """
 
 from __future__ import annotations
@@ -119,10 +123,17 @@ class ViewOptions:
     plan_stride: int = 5
     """Every this many plan points is a vertex of the plan line (0.1 s at 50 Hz)."""
 
+    update_every: int = 2
+    """Camera and drawings are updated every this many steps (and on every frame), to keep the
+    TraCI commands to sumo-gui few (module docstring: a hung sumo-gui)."""
+    watchdog: bool = True
+    """Kill a hung sumo-gui (only where the view's sumo-gui was started by us: run, replay)."""
     hang_timeout_s: float = 120.0
-    """Wall time without a finished step after which a recording sumo-gui counts as hung, s."""
+    """Wall time without a finished step after which sumo-gui counts as hung, s."""
 
     def __post_init__(self):
+        if self.update_every < 1:
+            raise ValueError(f"update_every: expected an integer >= 1, got {self.update_every!r}")
         if self.record_every < 1:
             raise ValueError(f"record_every: expected an integer >= 1, got {self.record_every!r}")
 
@@ -232,8 +243,10 @@ class MergeView:
         self.frames_requested = 0
         self._watchdog = None
         self._coloured: set[str] = set()
+        self._style: dict[str, tuple] = {}
         if options.record_dir is not None:
             Path(options.record_dir).mkdir(parents=True, exist_ok=True)
+        if options.watchdog:
             self._watchdog = _Watchdog(api, options.hang_timeout_s)
 
     # -- camera ------------------------------------------------------------------------------
@@ -277,14 +290,17 @@ class MergeView:
         shape = [tuple(map(float, p)) for p in to_net(self.frame, xy_merge)]
         poly = self.api.polygon
         own = self._shapes.setdefault(owner, set())
+        style = (tuple(rgba), float(width_m))
         if pid in own:
             poly.setShape(pid, shape)
-            poly.setColor(pid, rgba)
-            poly.setLineWidth(pid, width_m)
+            if self._style.get(pid) != style:  # as few TraCI commands as possible (module docstring)
+                poly.setColor(pid, rgba)
+                poly.setLineWidth(pid, width_m)
         else:
             poly.add(pid, shape, rgba, fill=fill, polygonType="cei-view", layer=LAYER + (0 if fill else 1),
                      lineWidth=width_m)
             own.add(pid)
+        self._style[pid] = style
 
     def _keep_only(self, owner: str, names: set[str]) -> None:
         """Remove the owner's polygons not drawn this step (e.g. a belief lane now below min_gamma)."""
@@ -292,6 +308,7 @@ class MergeView:
         for pid in sorted(own - {f"{PREFIX}{owner}:{n}" for n in names}):
             self.api.polygon.remove(pid)
             own.discard(pid)
+            self._style.pop(pid, None)
 
     def draw_driver(self, owner: str, role: str, state, driver) -> None:
         """Plan, belief and risk gauge of one CEI driver (merge frame, its vehicle at ``state``)."""
@@ -361,6 +378,7 @@ class MergeView:
         """Remove everything drawn for one vehicle (it left or was handed back)."""
         existing = set(self.api.polygon.getIDList())
         for pid in sorted(self._shapes.pop(owner, set())):
+            self._style.pop(pid, None)
             if pid in existing:
                 self.api.polygon.remove(pid)
 
@@ -372,6 +390,8 @@ class MergeView:
         run passes it once a vehicle has left the network, so that every frame shows both).
         Call after the vehicles are placed for the coming simulation step.
         """
+        if not self.due(step, record):
+            return
         present = {vid for vid, _, _, _ in vehicles}
         for owner in sorted(set(self._shapes) - present):
             self.forget(owner)
@@ -381,8 +401,17 @@ class MergeView:
             self.draw_driver(vid, role, state, driver)
         if record:
             self.after_place(step)
-        elif self._watchdog is not None:
+
+    def due(self, step: int, record: bool = True) -> bool:
+        """Whether the camera and drawings are updated at ``step`` (``update_every``, every frame).
+
+        Also tells the watchdog that sumo-gui is alive: call once per step.
+        """
+        if self._watchdog is not None:
             self._watchdog.alive()
+        o = self.options
+        frame = record and o.record_dir is not None and step % o.record_every == 0
+        return frame or step % o.update_every == 0
 
     def _colour(self, vid: str, role: str) -> None:
         if vid in self._coloured:
