@@ -87,75 +87,21 @@ from .model.geometry import vehicles_collide
 from .model.multi import DEFAULT_MAX_OTHERS, MultiCEIDriver, OtherVehicle
 from .model.vehicle import step as vehicle_step
 from .params import DESIRED_SPEED_MPS, DriverParams, override
+from .records import HandBack, MergeRecord
+from .resources import network_path
 from .sumo.bridge import SumoBridge, centre_from_front, net_heading_rad
-from .sumo.network import MergeFrame, read_merge_network
+from .sumo.network import MergeFrame, read_merge_areas
 
-
-@dataclass(frozen=True)
-class HandBack:
-    """When a driven vehicle goes back to SUMO's models (module docstring)."""
-
-    lateral_tol_m: float = 0.15
-    """Largest distance of the centre from the through-lane centre, m."""
-    heading_tol_rad: float = 0.01
-    """Largest heading deviation from the road direction, rad."""
-    calm_steps: int = 25
-    """Steps with the plan continued and the perceived risk ``<= rho`` (0.5 s at 50 Hz)."""
-    max_sumo_decel_mps2: float = 2.0
-    """SUMO's car-following speed behind the current leader may be at most this much below the
-    current speed per second (else the hand-back waits: SUMO would brake at once), m/s^2."""
-    handover_max_s: float = 10.0
-    """Longest hand-over phase (speed matched to SUMO's choice) before handing back anyway, s."""
-    end_margin_m: float = 10.0
-    """Hand back unconditionally when the front is this close to the end of the through road, m."""
-
-
-@dataclass
-class MergeRecord:
-    """What happened to one driven vehicle (merge frame, SI)."""
-
-    vehicle_id: str
-    role: str
-    """``merge`` (taken over in the merge lane) or ``through``."""
-    take_over_t_s: float
-    take_over_y_m: float
-    take_over_speed_mps: float
-    crossing_t_s: float = math.nan
-    """Last crossing of the lane marking ``x = lw/2`` into the through lane."""
-    crossing_y_m: float = math.nan
-    leader_gap_m: float = math.nan
-    """Bumper-to-bumper gap to the through-lane leader at the crossing (nan: none)."""
-    follower_gap_m: float = math.nan
-    """Bumper-to-bumper gap to the through-lane follower at the crossing (nan: none)."""
-    follower_id: str = ""
-    leader_id: str = ""
-    aborts: int = 0
-    """Crossings back into the merge lane."""
-    collision_with: str = ""
-    """The first vehicle our own oriented-rectangle check found it overlapping."""
-    max_others: int = 0
-    """Most other vehicles perceived at once."""
-    hand_back_t_s: float = math.nan
-    hand_back_y_m: float = math.nan
-    hand_back_speed_mps: float = math.nan
-    hand_back_reason: str = ""
-    handover_s: float = 0.0
-    """Length of the hand-over phase (speed matched to SUMO's) before the hand-back, s."""
-    jump_position_m: float = math.nan
-    """After hand-back: SUMO's position minus the position extrapolated with the speed and
-    heading at hand-back, one step later (centre, m)."""
-    jump_lateral_m: float = math.nan
-    """After hand-back: change of the lateral position ``x`` in that step, m."""
-    jump_speed_mps: float = math.nan
-    """After hand-back: SUMO's speed minus the speed at hand-back, one step later, m/s."""
-    driver: dict = field(default_factory=dict)
-    """The driver's summary: replans, emergency plans, solver failures and times."""
+__all__ = ["CEIPlugin", "HandBack", "MergeRecord", "select_others"]
 
 
 @dataclass
 class _Driven:
     vehicle_id: str
     role: str
+    area: int
+    """Index of the merge area (``CEIPlugin.areas``) the vehicle is driven in; its state is in
+    that area's frame."""
     driver: MultiCEIDriver
     state: np.ndarray
     record: MergeRecord
@@ -175,18 +121,21 @@ def _listener_base():
 
 
 def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: float, k: int,
-                  range_m: float) -> list[str]:
+                  range_m: float, band_left_m: float | None = None) -> list[str]:
     """Ids of up to ``k`` perceived vehicles around ``own`` (merge-frame states by id).
 
-    Only vehicles on the road band (``-lw <= x <= 2 lw``: not yet on an angled ramp) count. In
-    this order, each if it exists within ``range_m`` longitudinally: the nearest vehicle ahead
-    in the through lane (leader), the nearest behind in the through lane (follower), the
-    nearest in the merge lane (ahead, beside or behind); then, while slots are left, the nearest
-    of the rest.
+    Only vehicles in the two-lane band (``-band_left_m <= x <= 2 lw``; ``band_left_m`` defaults
+    to ``lw``; the plugin passes ``lw/2 + w/2``: a vehicle of width ``w`` in a lane further left
+    counts once its body reaches the through lane; ``x <= 2 lw``: not yet on an angled ramp)
+    count. In this order, each if it exists within ``range_m`` longitudinally: the nearest
+    vehicle ahead in the through lane (leader), the nearest behind in the through lane
+    (follower), the nearest in the merge lane (ahead, beside or behind); then, while slots are
+    left, the nearest of the rest.
     """
     y0 = own[1]
+    left = lane_width_m if band_left_m is None else band_left_m
     near = [(abs(s[1] - y0), vid) for vid, s in candidates.items()
-            if vid != own_id and abs(s[1] - y0) <= range_m and -lane_width_m <= s[0] <= 2.0 * lane_width_m]
+            if vid != own_id and abs(s[1] - y0) <= range_m and -left <= s[0] <= 2.0 * lane_width_m]
     near.sort()
     half = lane_width_m / 2.0
     chosen: list[str] = []
@@ -211,9 +160,11 @@ def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: 
 class CEIPlugin:
     """CEI control of chosen vehicles in a running simulation; see the module docstring.
 
-    ``merge_params`` / ``through_params`` override fields of the merging / through-lane drivers'
-    :class:`~.params.DriverParams` (nested dicts, as in scenario files); the track is always
-    the network's. ``highlight`` is an RGBA colour for driven vehicles (``None``: unchanged).
+    ``net_file``: a packaged network name (``onramp``, ``merge``) or a ``.net.xml`` path; default
+    the running simulation's. ``merge_params`` / ``through_params`` override fields of the
+    merging / through-lane drivers' :class:`~.params.DriverParams` (nested dicts, as in scenario
+    files); the track is always the network's (per merge area). ``highlight`` is an RGBA colour
+    for driven vehicles (``None``: unchanged).
     """
 
     def __init__(self, *, ids: Iterable[str] = (), vtypes: Iterable[str] = (), net_file: str | None = None,
@@ -235,45 +186,55 @@ class CEIPlugin:
         self.desired_speed_mps = float(desired_speed_mps)
         self._overrides = {"merge": dict(merge_params or {}), "through": dict(through_params or {})}
         self.api = None
+        self.areas: tuple[MergeFrame, ...] = ()
+        """Every merge area of the network (:func:`~.sumo.network.read_merge_areas`), upstream first."""
         self.frame: MergeFrame | None = None
+        """The first merge area (the only one on a network with one on-ramp)."""
         self.bridge: SumoBridge | None = None
         self.driven: dict[str, _Driven] = {}
         self.records: dict[str, MergeRecord] = {}
+        """The latest :class:`MergeRecord` of each vehicle (one per vehicle with one merge area)."""
+        self.merge_records: list[MergeRecord] = []
+        """Every take-over, in order: a vehicle passing several merge areas has one per area."""
         self._watch: set[str] = set()
         self._armed: dict[str, dict] = {}
         self._arm_edges: frozenset[str] = frozenset()
-        self._done: set[str] = set()
+        self._merge_edges: dict[str, int] = {}
+        self._perceived: list[frozenset[str]] = []
+        self._done: set[tuple[str, int]] = set()
         self._pending_jump: dict[str, tuple] = {}
-        self._seen_merging: set[str] = set()
-        self._params: dict[str, DriverParams] = {}
+        self._seen_merging: set[tuple[int, str]] = set()
+        self._params: dict[tuple[int, str], DriverParams] = {}
         self._listener = None
         self._listener_id = None
-        self._area_edges: tuple[str, ...] = ()
 
     # -- lifecycle ---------------------------------------------------------------------------
 
     def attach(self, conn, listen: bool = False) -> "CEIPlugin":
-        """Attach to a running simulation; ``listen=True`` also registers a step listener."""
+        """Attach to a running simulation; ``listen=True`` also registers a step listener.
+
+        Reads every merge area of the network (a ``NetworkError`` if there is none) and builds
+        the planners (one per distinct track) before the first step.
+        """
         if self.api is not None:
             raise RuntimeError("CEIPlugin: already attached; detach() first")
-        net = self.net_file or conn.simulation.getOption("net-file")
-        self.frame = read_merge_network(net)
+        net = network_path(self.net_file) if self.net_file else conn.simulation.getOption("net-file")
+        self.areas = read_merge_areas(net)
+        self.frame = self.areas[0]
         self.api = conn
         self.bridge = SumoBridge.attach(conn, self.frame)
-        import sumolib
-
-        sumo_net = sumolib.net.readNet(self.frame.net_file)
-        self._area_edges = self._perception_edges(sumo_net)
-        self._arm_edges = self._edges_onto_merge_lane(sumo_net)
-        track = self.frame.track()
-        for role in ("merge", "through"):
-            base = DriverParams(rho=0.625 if role == "merge" else 0.65, is_merging=role == "merge",
-                                desired_speed_mps=self.desired_speed_mps)
-            base = override(base, self._overrides[role], where=f"{role}_params")
-            self._params[role] = replace(base, track=track)
+        self._arm_edges = frozenset(e for a in self.areas for e in a.ramp_edges)
+        self._merge_edges = {a.merge_edge_id: i for i, a in enumerate(self.areas)}
+        self._perceived = [frozenset(a.perceived_edges) for a in self.areas]
         from .model.planner import Planner
 
-        Planner.shared(self._params["merge"], self.bridge.step_s, n_others=self.max_others)  # built once, now
+        for i, area in enumerate(self.areas):
+            for role in ("merge", "through"):
+                base = DriverParams(rho=0.625 if role == "merge" else 0.65, is_merging=role == "merge",
+                                    desired_speed_mps=self.desired_speed_mps)
+                base = override(base, self._overrides[role], where=f"{role}_params")
+                self._params[(i, role)] = replace(base, track=area.track())
+            Planner.shared(self._params[(i, "merge")], self.bridge.step_s, n_others=self.max_others)  # built now
         for vid in conn.vehicle.getIDList():
             self._consider(vid)
         if listen:
@@ -328,38 +289,26 @@ class CEIPlugin:
 
     # -- selection ---------------------------------------------------------------------------
 
-    def _perception_edges(self, net) -> tuple[str, ...]:
-        """The through road and the edges that feed the merge edge (through approach, ramp)."""
-        edges = list(self.frame.route_edges)
-        frontier = [net.getEdge(self.frame.merge_edge_id)]
-        for _ in range(2):  # two edges upstream is ample for a perception range of ~100 m
-            nxt = []
-            for e in frontier:
-                for inc in e.getIncoming():
-                    if inc.getFunction() == "" and inc.getID() not in edges:
-                        edges.append(inc.getID())
-                        nxt.append(inc)
-            frontier = nxt
-        return tuple(edges)
-
-    def _edges_onto_merge_lane(self, net) -> frozenset[str]:
-        """The merge edge and the edges with a connection onto the merge lane (the ramp)."""
-        feeders = {lane.getEdge().getID() for lane in net.getLane(self.frame.merge_lane_id).getIncoming()}
-        return frozenset({self.frame.merge_edge_id, *feeders})
-
-    def _arm(self) -> None:
-        """Lane-change mode 0 for watched vehicles on the ramp or the merge edge (docstring)."""
+    def _arm(self, roads: dict[str, tuple[str, int]]) -> None:
+        """Lane-change mode 0 for watched vehicles on a ramp or in a merge lane (docstring);
+        restored for armed vehicles that left those edges without being taken over."""
         veh = self.api.vehicle
-        for vid in self._watch:
-            if vid not in self._armed and veh.getRoadID(vid) in self._arm_edges:
+        for vid in sorted(self._watch):
+            if vid in self.driven or vid not in roads:
+                continue
+            road, lane = roads[vid]
+            on = road in self._arm_edges and (road not in self._merge_edges or lane == 0)
+            if on and vid not in self._armed:
                 self._armed[vid] = {"lane_change_mode": veh.getLaneChangeMode(vid)}
                 veh.setLaneChangeMode(vid, 0)
+            elif not on and vid in self._armed:
+                veh.setLaneChangeMode(vid, self._armed.pop(vid)["lane_change_mode"])
 
     def _selected(self, vid: str) -> bool:
         return vid in self.ids or (bool(self.vtypes) and self.api.vehicle.getTypeID(vid) in self.vtypes)
 
     def _consider(self, vid: str) -> None:
-        if vid not in self._done and self._selected(vid):
+        if self._selected(vid):
             self._watch.add(vid)
 
     # -- the step ----------------------------------------------------------------------------
@@ -371,9 +320,10 @@ class CEIPlugin:
     def step(self) -> None:
         """One step: call once after every ``simulationStep()`` (the listener does it for you).
 
-        Reads the simulation, takes over vehicles entering the merge area, hands back those
-        whose merge is done, and for the rest decides, integrates and places them for the next
-        ``simulationStep()``.
+        In this order, so that every driver sees one consistent picture of the step: arrivals
+        and departures; SUMO's vehicles read once; take-overs; hand-backs; then every driven
+        vehicle's state (after the hand-backs: a vehicle handed back is SUMO's again and is
+        perceived as SUMO reports it) and the decisions; finally integration and placing.
         """
         if self.api is None:
             raise RuntimeError("CEIPlugin.step: not attached")
@@ -385,57 +335,102 @@ class CEIPlugin:
                 self._drop(vid)
         for vid in api.simulation.getDepartedIDList():
             self._consider(vid)
-        self._arm()
-        states = self._read_area()
+        raw, roads = self._read()
+        self._arm(roads)
+        states = self._in_areas(raw, roads)
         self._measure_jumps(states)
-        for vid in sorted(self._watch):
-            if vid in states and self._can_take_over(vid, states[vid]):
-                self._take_over(vid, states[vid])
+        for vid in sorted(self._watch - set(self.driven)):
+            for i, area in enumerate(self.areas):
+                if vid in states[i] and self._can_take_over(vid, i, roads[vid], states[i][vid]):
+                    self._take_over(vid, i, states[i][vid])
+                    break
         if not self.driven:
             return
-        for vid, d in self.driven.items():
-            states[vid] = d.state  # our model is the truth for driven vehicles
         for vid in list(self.driven):
             reason = self._hand_back_reason(self.driven[vid])
             if reason:
                 self._hand_back(vid, reason)
-        accel = {vid: d.accel_mps2 for vid, d in self.driven.items()}
+        for i in range(len(self.areas)):
+            for vid in self.driven:
+                states[i].pop(vid, None)
+        self._add_driven(states, roads)
         for d in self.driven.values():
-            self._decide(d, states, accel)
+            self._decide(d, states[d.area])
         for d in self.driven.values():
             self._advance(d)
 
-    def _read_area(self) -> dict[str, np.ndarray]:
-        """Merge-frame ``(x, y, heading, speed, accel, length)`` of every vehicle near the merge."""
-        veh, frame = self.api.vehicle, self.frame
-        out = {}
-        ids = []
-        for e in self._area_edges:
-            ids.extend(self.api.edge.getLastStepVehicleIDs(e))
-        if not ids:
-            return out
-        half = frame.lane_width_m / 2
+    def _read(self) -> tuple[dict[str, tuple], dict[str, tuple[str, int]]]:
+        """SUMO's pose of every vehicle near a merge area, read once: ``vid -> (centre_net (2,),
+        heading_net, speed, accel, length)``, and ``vid -> (road id, lane index)``."""
+        veh, edge = self.api.vehicle, self.api.edge
+        ids: list[str] = []
+        seen: set[str] = set()
+        for e in dict.fromkeys(e for a in self.areas for e in a.perceived_edges):
+            for vid in edge.getLastStepVehicleIDs(e):
+                if vid not in seen:
+                    seen.add(vid)
+                    ids.append(vid)
+        raw, roads = {}, {}
         for vid in ids:
+            roads[vid] = (veh.getRoadID(vid), veh.getLaneIndex(vid))
             if vid in self.driven:
                 continue
             length = veh.getLength(vid)
             th = float(net_heading_rad(veh.getAngle(vid)))
             c = centre_from_front(np.array(veh.getPosition(vid)), th, length)
-            x, y = frame.to_merge(c)
-            if x > half and y < frame.merge_lane_length_m:
-                self._seen_merging.add(vid)
-            out[vid] = np.array([x, y, float(frame.heading_to_merge(th)), veh.getSpeed(vid),
-                                 veh.getAcceleration(vid), length])
+            raw[vid] = (c, th, veh.getSpeed(vid), veh.getAcceleration(vid), length)
+        return raw, roads
+
+    def _in_areas(self, raw: dict, roads: dict) -> list[dict[str, np.ndarray]]:
+        """Per merge area: ``vid -> (x, y, heading, speed, accel, length)`` in its frame, for the
+        vehicles on its perceived edges."""
+        out: list[dict[str, np.ndarray]] = []
+        for i, area in enumerate(self.areas):
+            edges = self._perceived[i]
+            vids = [vid for vid in raw if roads[vid][0] in edges]
+            states: dict[str, np.ndarray] = {}
+            if vids:
+                xy = area.to_merge(np.array([raw[v][0] for v in vids]))
+                th = area.heading_to_merge(np.array([raw[v][1] for v in vids]), xy[:, 1])
+                half = area.lane_width_m / 2
+                for k, vid in enumerate(vids):
+                    _, _, v, a, length = raw[vid]
+                    x, y = xy[k]
+                    if x > half and y < area.merge_lane_length_m:
+                        self._seen_merging.add((i, vid))
+                    states[vid] = np.array([x, y, float(th[k]), v, a, length])
+            out.append(states)
         return out
 
-    def _can_take_over(self, vid: str, s: np.ndarray) -> bool:
-        on_merge_edge = self.api.vehicle.getRoadID(vid) == self.frame.merge_edge_id
-        return on_merge_edge and self.take_over_y_m <= s[1] < self.frame.merge_lane_length_m
+    def _add_driven(self, states: list[dict], roads: dict) -> None:
+        """Every driven vehicle's model state into every area's picture (through the network
+        frame for the other areas), as ``(x, y, heading, speed, accel, length)``."""
+        for d in self.driven.values():
+            own = self.areas[d.area]
+            length = self._params[(d.area, d.role)].vehicle.length_m
+            x, y, th, v = (float(q) for q in d.state)
+            states[d.area][d.vehicle_id] = np.array([x, y, th, v, d.accel_mps2, length])
+            if len(self.areas) == 1:
+                continue
+            net_xy = own.to_net(np.array([x, y]))
+            th_net = float(own.heading_to_net(th, y))
+            road = roads.get(d.vehicle_id, ("",))[0]
+            for i, area in enumerate(self.areas):
+                if i != d.area and road in self._perceived[i]:
+                    xo, yo = area.to_merge(net_xy)
+                    states[i][d.vehicle_id] = np.array([xo, yo, float(area.heading_to_merge(th_net, yo)), v,
+                                                        d.accel_mps2, length])
 
-    def _take_over(self, vid: str, s: np.ndarray) -> None:
+    def _can_take_over(self, vid: str, i: int, road: tuple[str, int], s: np.ndarray) -> bool:
+        area = self.areas[i]
+        return (road[0] == area.merge_edge_id and (vid, i) not in self._done and road[1] in (0, 1)
+                and s[0] > -area.lane_width_m / 2 and self.take_over_y_m <= s[1] < area.merge_lane_length_m)
+
+    def _take_over(self, vid: str, i: int, s: np.ndarray) -> None:
         veh = self.api.vehicle
-        role = "merge" if s[0] > self.frame.lane_width_m / 2 else "through"
-        params = self._params[role]
+        area = self.areas[i]
+        role = "merge" if s[0] > area.lane_width_m / 2 else "through"
+        params = self._params[(i, role)]
         if abs(s[5] - params.vehicle.length_m) > 0.01 or abs(veh.getWidth(vid) - params.vehicle.width_m) > 0.01:
             warnings.warn(f"CEIPlugin: vehicle {vid} is {s[5]:g} x {veh.getWidth(vid):g} m, the CEI model's "
                           f"{params.vehicle.length_m:g} x {params.vehicle.width_m:g} m (positions are placed "
@@ -447,33 +442,32 @@ class CEIPlugin:
             veh.setColor(vid, self.highlight)
         veh.setLaneChangeMode(vid, 0)
         veh.setSpeedMode(vid, 0)
-        rng = np.random.default_rng([self.seed, zlib.crc32(vid.encode())])
+        key = vid if i == 0 else f"{vid}@{area.merge_edge_id}"  # area 0: the seed of a single-area network
+        rng = np.random.default_rng([self.seed, zlib.crc32(key.encode())])
         driver = MultiCEIDriver(params, rng, self.bridge.step_s, max_others=self.max_others)
-        state = s[:4].copy()
-        rec = MergeRecord(vid, role, self.time_s, float(s[1]), float(s[3]))
-        self.driven[vid] = _Driven(vid, role, driver, state, rec, saved, accel_mps2=float(s[4]),
+        rec = MergeRecord(vid, role, area.merge_edge_id, self.time_s, float(s[1]), float(s[3]))
+        self.driven[vid] = _Driven(vid, role, i, driver, s[:4].copy(), rec, saved, accel_mps2=float(s[4]),
                                    side="merge" if role == "merge" else "through")
         self.bridge.controlled[vid] = params.vehicle
         self.records[vid] = rec
-        self._watch.discard(vid)
-        self._done.add(vid)
+        self.merge_records.append(rec)
+        self._done.add((vid, i))
         if role == "merge":
-            self._seen_merging.add(vid)
+            self._seen_merging.add((i, vid))
 
-    def _decide(self, d: _Driven, states: dict, accel: dict) -> None:
+    def _decide(self, d: _Driven, states: dict) -> None:
         if d.handover_since_s is not None:
             self._handover_inputs(d)
             self._note_crossing(d, states)
             return
-        lw = self.frame.lane_width_m
-        ids = select_others(d.vehicle_id, d.state, states, lw, self.max_others, self.perception_range_m)
-        others = []
-        for vid in ids:
-            s = states[vid]
-            a = accel[vid] if vid in accel else float(s[4])
-            others.append(OtherVehicle(vid, np.asarray(s[:4], dtype=float), a, vid in self._seen_merging))
+        area = self.areas[d.area]
+        lw = area.lane_width_m
+        veh = self._params[(d.area, d.role)].vehicle
+        ids = select_others(d.vehicle_id, d.state, states, lw, self.max_others, self.perception_range_m,
+                            band_left_m=lw / 2 + veh.width_m / 2)
+        others = [OtherVehicle(vid, np.asarray(states[vid][:4], dtype=float), float(states[vid][4]),
+                               (d.area, vid) in self._seen_merging) for vid in ids]
         d.record.max_others = max(d.record.max_others, len(others))
-        veh = self._params[d.role].vehicle
         if not d.record.collision_with:
             for o in others:
                 if vehicles_collide(d.state, o.state, veh.length_m, veh.width_m):
@@ -486,7 +480,7 @@ class CEIPlugin:
         self._note_crossing(d, states)
 
     def _note_crossing(self, d: _Driven, states: dict) -> None:
-        half = self.frame.lane_width_m / 2
+        half = self.areas[d.area].lane_width_m / 2
         side = "merge" if d.state[0] > half else "through"
         if side == d.side:
             return
@@ -494,10 +488,11 @@ class CEIPlugin:
         if side == "merge":
             d.record.aborts += 1
             return
-        rec, y0, length = d.record, d.state[1], self._params[d.role].vehicle.length_m
+        rec, y0, length = d.record, d.state[1], self._params[(d.area, d.role)].vehicle.length_m
         rec.crossing_t_s, rec.crossing_y_m = self.time_s, float(y0)
-        ahead = [(s[1] - y0, vid) for vid, s in states.items() if vid != d.vehicle_id and s[0] < half and s[1] > y0]
-        behind = [(y0 - s[1], vid) for vid, s in states.items() if vid != d.vehicle_id and s[0] < half and s[1] <= y0]
+        band = [(vid, s) for vid, s in states.items() if vid != d.vehicle_id and -half < s[0] < half]
+        ahead = [(s[1] - y0, vid) for vid, s in band if s[1] > y0]
+        behind = [(y0 - s[1], vid) for vid, s in band if s[1] <= y0]
         rec.leader_gap_m, rec.leader_id = (float(min(ahead)[0] - length), min(ahead)[1]) if ahead else (math.nan, "")
         rec.follower_gap_m, rec.follower_id = (float(min(behind)[0] - length), min(behind)[1]) if behind else (math.nan, "")
 
@@ -515,7 +510,7 @@ class CEIPlugin:
         """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently."""
         from .model.vehicle import pursuit_inputs
 
-        params = self._params[d.role]
+        params = self._params[(d.area, d.role)]
         veh, dt = params.vehicle, self.bridge.step_s
         v = float(d.state[3])
         a = float(np.clip((self._sumo_speed(d.vehicle_id, v) - v) / dt, -self.hand_back_rule.max_sumo_decel_mps2,
@@ -524,17 +519,17 @@ class CEIPlugin:
         d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
 
     def _advance(self, d: _Driven) -> None:
-        veh = self._params[d.role].vehicle
+        veh = self._params[(d.area, d.role)].vehicle
         new = vehicle_step(d.state, d.inputs, veh, self.bridge.step_s)
         d.accel_mps2 = float((new[3] - d.state[3]) / self.bridge.step_s)
         d.state = new
-        self.bridge.place(d.vehicle_id, new)
+        self.bridge.place(d.vehicle_id, new, self.areas[d.area])
 
     # -- hand-back ---------------------------------------------------------------------------
 
     def _hand_back_reason(self, d: _Driven) -> str:
-        rule, frame, s = self.hand_back_rule, self.frame, d.state
-        length = self._params[d.role].vehicle.length_m
+        rule, frame, s = self.hand_back_rule, self.areas[d.area], d.state
+        length = self._params[(d.area, d.role)].vehicle.length_m
         if s[1] + length / 2 >= frame.road_length_m - rule.end_margin_m:
             return "end_of_road"
         if d.role == "through" and s[1] <= frame.merge_lane_length_m:
@@ -577,7 +572,7 @@ class CEIPlugin:
         rec.driver = d.driver.summary()
         if vid in self.api.vehicle.getIDList():
             self._restore(vid, d.saved)
-            self._pending_jump[vid] = (d.state.copy(), self.time_s)
+            self._pending_jump[vid] = (d.state.copy(), self.time_s, d.area, rec)
 
     def _drop(self, vid: str) -> None:
         d = self.driven.pop(vid)
@@ -586,15 +581,14 @@ class CEIPlugin:
         d.record.hand_back_t_s = self.time_s
         d.record.driver = d.driver.summary()
 
-    def _measure_jumps(self, states: dict) -> None:
-        for vid, (s0, t0) in list(self._pending_jump.items()):
+    def _measure_jumps(self, states: list[dict]) -> None:
+        for vid, (s0, t0, area, rec) in list(self._pending_jump.items()):
             del self._pending_jump[vid]
-            if vid not in states:
+            if vid not in states[area]:
                 continue
-            s1 = states[vid]
+            s1 = states[area][vid]
             dt = self.time_s - t0
             expect = s0[:2] + s0[3] * dt * np.array([math.cos(s0[2]), math.sin(s0[2])])
-            rec = self.records[vid]
             rec.jump_position_m = float(np.hypot(*(s1[:2] - expect)))
             rec.jump_lateral_m = float(s1[0] - s0[0])
             rec.jump_speed_mps = float(s1[3] - s0[3])
@@ -602,11 +596,12 @@ class CEIPlugin:
     # -- results -----------------------------------------------------------------------------
 
     def summary_rows(self) -> list[dict]:
-        """One flat dict per driven vehicle (its :class:`MergeRecord`, driver summary inlined)."""
+        """One flat dict per take-over (its :class:`MergeRecord`, driver summary inlined)."""
         rows = []
-        for rec in self.records.values():
+        for rec in self.merge_records:
             row = {k: v for k, v in rec.__dict__.items() if k != "driver"}
-            driver = rec.driver or (self.driven[rec.vehicle_id].driver.summary() if rec.vehicle_id in self.driven else {})
+            live = self.driven.get(rec.vehicle_id)
+            driver = rec.driver or (live.driver.summary() if live is not None and live.record is rec else {})
             row.update(driver)
             rows.append(row)
         return rows

@@ -202,11 +202,18 @@ def test_no_merge_lane(tmp_path: Path, lanes: tuple[int, int]) -> None:
     assert str(net) in message and "\n" not in message
 
 
-def test_bent_road_is_rejected(tmp_path: Path) -> None:
-    net = build_network(write_sources(tmp_path / "bent", bend_m=5.0))
-    with pytest.raises(NetworkError, match="straight road") as err:
+def test_gently_bent_road_gets_a_curvilinear_frame(tmp_path: Path) -> None:
+    f = read_merge_network(build_network(write_sources(tmp_path / "bent", bend_m=5.0)))
+    assert not f.straight and f.min_radius_m > 1000.0
+    assert abs(f.lane_width_m - 3.5) < 1e-9 and abs(f.merge_lane_length_m - 300.0) < 0.1
+
+
+def test_sharply_bent_road_is_refused(tmp_path: Path) -> None:
+    net = build_network(write_sources(tmp_path / "bent", bend_m=60.0))  # 22 degrees at one node
+    with pytest.raises(NetworkError, match=r"no usable merge area .*e1: the through road curves with a radius "
+                                           r"of \d+ m; the merge frame needs >= 250 m") as err:
         read_merge_network(net)
-    assert str(net) in str(err.value)
+    assert str(net) in str(err.value) and "\n" not in str(err.value)
 
 
 def test_missing_and_unreadable_files(tmp_path: Path) -> None:

@@ -272,16 +272,18 @@ class SumoBridge:
         if vehicle_id in ids:
             self.api.vehicle.remove(vehicle_id)
 
-    def place(self, vehicle_id: str, state: np.ndarray) -> None:
+    def place(self, vehicle_id: str, state: np.ndarray, frame: MergeFrame | None = None) -> None:
         """Command a controlled vehicle to merge-frame ``state`` for the next step.
 
-        Converts the centre to SUMO's front bumper and the heading to SUMO's angle, then
+        Converts the centre to SUMO's front bumper and the heading to SUMO's angle (in ``frame``,
+        default the bridge's: a network with several merge areas has one frame each), then
         ``setSpeed`` + ``moveToXY(keepRoute=3)``. Must be called every step (SPEC section 9).
         """
+        frame = frame or self.frame
         length = self.controlled[vehicle_id].length_m
         x, y, theta, v = (float(s) for s in state)
-        centre = self.frame.to_net(np.array([x, y]))
-        theta_net = float(self.frame.heading_to_net(theta))
+        centre = frame.to_net(np.array([x, y]))
+        theta_net = float(frame.heading_to_net(theta, y))
         fx, fy = front_from_centre(centre, theta_net, length)
         self.api.vehicle.setSpeed(vehicle_id, max(v, 0.0))
         self.api.vehicle.moveToXY(
@@ -291,18 +293,20 @@ class SumoBridge:
     def vehicle_ids(self) -> list[str]:
         return list(self.api.vehicle.getIDList())
 
-    def read(self, vehicle_id: str) -> VehicleState:
-        """The state of any vehicle in the merge frame (centre, heading, speed)."""
+    def read(self, vehicle_id: str, frame: MergeFrame | None = None) -> VehicleState:
+        """The state of any vehicle in the merge frame (centre, heading, speed); ``frame`` as in
+        :meth:`place`."""
+        frame = frame or self.frame
         veh = self.api.vehicle
         length = veh.getLength(vehicle_id)
         theta_net = float(net_heading_rad(veh.getAngle(vehicle_id)))
         centre_net = centre_from_front(np.array(veh.getPosition(vehicle_id)), theta_net, length)
-        x, y = self.frame.to_merge(centre_net)
+        x, y = frame.to_merge(centre_net)
         return VehicleState(
             vehicle_id=vehicle_id,
             x_m=float(x),
             y_m=float(y),
-            heading_rad=float(self.frame.heading_to_merge(theta_net)),
+            heading_rad=float(frame.heading_to_merge(theta_net, y)),
             speed_mps=float(veh.getSpeed(vehicle_id)),
             accel_mps2=float(veh.getAcceleration(vehicle_id)),
             lane_index=int(veh.getLaneIndex(vehicle_id)),

@@ -11,47 +11,50 @@ Frames (``shared/SPEC.md`` section 1; all lengths in m, angles in rad):
   ``x = +lw`` (the merge lane is on the driver's right). Headings ``theta`` counter-clockwise
   from merge ``+x``; ``theta = pi/2`` drives along the road.
 
-The frame is derived from the network itself, never from constants (SPEC section 1), so a
-rotated or shifted copy of the network gives the same merge-frame results:
+The frames are derived from the network itself, never from constants (SPEC sections 1 and 10),
+so a rotated or shifted copy of the network gives the same merge-frame results. A network holds
+one or more **merge areas** (:func:`read_merge_areas`), each with its own :class:`MergeFrame`:
 
-1. The merge edge is the one normal edge with two lanes whose right lane (SUMO index 0, the
-   merge lane) has no onward connection while its left lane (index 1, the through lane) has.
-2. The through road follows the through lane's connections (preferring straight ``dir="s"``
-   ones) until a lane has none: those edges are ``route_edges``.
-3. ``along_net`` is the unit vector from the first point of the through lane's shape on the merge
-   edge to the last point of the through road; ``lateral_net`` is ``along_net`` turned by
-   -90 degrees (to the driver's right), so the frame is a proper rotation: turning
-   ``lateral_net`` by +90 degrees gives ``along_net``.
-4. Every shape point of the through road must lie on that line and every point of the merge lane
-   on a parallel line, within ``STRAIGHT_TOLERANCE_M`` (1 cm); otherwise ``NetworkError``:
-   the merge frame needs a straight road.
-5. ``lane_width_m`` is the measured distance between the two centre lines (checked against
-   the lanes' ``width`` attributes); ``origin_net`` is the through-lane centre line at the
-   projection of the merge lane's first shape point; ``merge_lane_length_m`` and
-   ``road_length_m`` are the projections of the merge lane's and the through road's last shape
-   points on the road axis.
+1. **Merge lane**: the rightmost lane (SUMO index 0) of a normal edge with ``k >= 2`` lanes that
+   has no onward connection while its left neighbour (index 1, the **through lane**) continues:
+   an acceleration lane (``netconvert --ramps.guess`` builds an ``...-AddedOnRampEdge`` with one
+   lane more than the road) or a lane drop. Lanes further left stay SUMO's.
+2. **Through road**: the through lane's connections followed downstream (the straightest one
+   where there are several; through internal lanes where the network has them), until the road
+   ends, the next area's merge edge starts, or ``MAX_AREA_BEYOND_MERGE_M`` beyond the merge lane;
+   its normal edges are ``route_edges``. The area ends there (``road_length_m``).
+3. **Reference line**: the through lane's centre line from ``APPROACH_M`` upstream of the merge
+   edge (its straightest predecessors) to ``BEYOND_END_M`` beyond the area's end, normal and
+   internal lanes as SUMO has them. If every point lies within ``STRAIGHT_TOLERANCE_M`` (1 cm)
+   of the line from the through lane's first point to the area's end, the frame is that straight
+   line (affine: ``along_net`` from start to end, ``lateral_net`` turned -90 degrees); otherwise
+   it is the curvilinear frame of :mod:`.frame`, refused below ``MIN_RADIUS_M`` (250 m).
+4. ``origin_net`` is the foot of the merge lane's first shape point on the reference line;
+   ``lane_width_m`` the merge lane's measured offset (checked against the lanes' ``width``
+   attributes: the model's lane width follows the network, 3.2 m with netconvert's defaults);
+   ``merge_lane_length_m`` the ``y`` of its last point.
+5. ``perceived_edges`` (the plugin reads vehicles there) and ``ramp_edges`` (edges leading onto
+   the merge lane) are the ids the plugin needs, so it never reads the network again.
 
-Internal (junction) lanes are ignored for the geometry: netconvert gives them degenerate shapes
-on a ``radius="0"`` node, and the packaged networks are built without them
-(``--no-internal-links``, see ``NETCONVERT_OPTIONS``).
+Candidates that give no usable area are skipped with a warning when others are usable; without
+any, ``NetworkError`` names the first ``LISTED_CANDIDATES`` candidates and why.
 """
 
 from __future__ import annotations
 
 import math
 import subprocess
-from dataclasses import dataclass
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cei_sumo.params import TrackParams
+from .frame import MIN_RADIUS_M, STRAIGHT_TOLERANCE_M, MergeFrame
 
-STRAIGHT_TOLERANCE_M = 0.01
-"""Largest lateral deviation of a lane-shape point from its straight centre line, m. Also the
-largest allowed mismatch between the measured lane spacing and the lanes' width attributes."""
-
+CURVED_TOLERANCE_M = 0.05
+"""Largest scatter of the merge lane's offset from the through lane on a curved road, m
+(netconvert offsets lane shapes at the polyline's vertices, the frame's normal is smoothed)."""
 NETCONVERT_OPTIONS: tuple[str, ...] = (
     "--offset.disable-normalization", "true",  # keep node coordinates as written (SPEC 9)
     "--no-internal-links", "true",  # no 0.1 m internal lane with a zero-length shape
@@ -61,104 +64,26 @@ NETCONVERT_OPTIONS: tuple[str, ...] = (
     "--precision", "6",  # the default 2 decimals round a rotated network's shapes to 1 cm
 )
 """netconvert options used by ``build_network`` for ``*.nod.xml``/``*.edg.xml`` sources; the same
-as ``networks/merge/merge.netccfg``. The merge node itself needs ``radius="0"`` in the sources."""
+as ``networks/merge/merge.netccfg``. The merge node itself needs ``radius="0"`` in the sources.
+Networks built otherwise (netconvert's defaults, internal links, ``--ramps.guess``) are read as
+well: these options only reproduce the packaged networks."""
+
+APPROACH_M = 250.0
+"""How far upstream of a merge lane's start the frame's reference line and the perceived edges
+reach (through road and ramp), m."""
+BEYOND_END_M = 250.0
+"""How far the reference line and the perceived edges reach beyond the end of an area, m."""
+MAX_AREA_BEYOND_MERGE_M = 1000.0
+"""An area ends at most this far beyond the end of its merge lane (on a long road), m."""
+LISTED_CANDIDATES = 5
+"""How many candidate edges an error message names at most."""
 
 
 class NetworkError(ValueError):
-    """A network file that cannot be read or has no usable merge frame.
+    """A network file that cannot be read or has no usable merge area.
 
     The message is one line: ``<file>: <what is wrong>``.
     """
-
-
-@dataclass(frozen=True)
-class MergeFrame:
-    """The merge frame of a SUMO network (SPEC section 1), derived by ``read_merge_network``.
-
-    Network-frame quantities end in ``_net``; lengths in m, headings in rad.
-    """
-
-    net_file: str
-    """The ``.net.xml`` the frame was read from (resolved path)."""
-    origin_net: tuple[float, float]
-    """Network coordinates of merge-frame ``(x, y) = (0, 0)``: the through-lane centre line at the
-    start of the merge lane."""
-    along_net: tuple[float, float]
-    """Unit vector (network frame) of merge-frame ``+y``: the driving direction."""
-    lateral_net: tuple[float, float]
-    """Unit vector (network frame) of merge-frame ``+x``: toward the merge lane (driver's right)."""
-    lane_width_m: float
-    """``lw``: distance between the through-lane and merge-lane centre lines, m."""
-    merge_lane_length_m: float
-    """``l_ml``: merge-frame ``y`` of the end of the merge lane, m."""
-    road_length_m: float
-    """Merge-frame ``y`` of the end of the through road, m."""
-    merge_edge_id: str
-    """The 2-lane edge that carries the merge lane and the through lane."""
-    merge_lane_id: str
-    """SUMO lane index 0 of the merge edge: ends at ``y = l_ml``."""
-    through_lane_id: str
-    """SUMO lane index 1 of the merge edge: continues onto the rest of the through road."""
-    route_edges: tuple[str, ...]
-    """Edges from the merge edge to the end of the through road, in driving order."""
-
-    def _rotation(self) -> np.ndarray:
-        """2x2 matrix whose rows are the merge axes (x, y) expressed in network coordinates."""
-        return np.array([self.lateral_net, self.along_net], dtype=float)
-
-    def to_merge(self, xy_net: Any) -> np.ndarray:
-        """Network ``(..., 2)`` points ``(x_net, y_net)`` -> merge-frame ``(..., 2)`` ``(x, y)``, m."""
-        p = _as_points(xy_net, "xy_net")
-        return (p - np.asarray(self.origin_net)) @ self._rotation().T
-
-    def to_net(self, xy_merge: Any) -> np.ndarray:
-        """Merge-frame ``(..., 2)`` points ``(x, y)`` -> network ``(..., 2)`` ``(x_net, y_net)``, m."""
-        p = _as_points(xy_merge, "xy_merge")
-        return p @ self._rotation() + np.asarray(self.origin_net)
-
-    @property
-    def lateral_angle_net_rad(self) -> float:
-        """Network heading (CCW from ``+x_net``) of merge-frame ``+x``, rad."""
-        return math.atan2(self.lateral_net[1], self.lateral_net[0])
-
-    def heading_to_net(self, theta: Any) -> Any:
-        """Merge-frame heading (CCW from merge ``+x``) -> network heading (CCW from ``+x_net``).
-
-        Vectorised; the result is wrapped to ``[-pi, pi]``, rad.
-        """
-        t = np.asarray(theta, dtype=float) + self.lateral_angle_net_rad
-        return np.arctan2(np.sin(t), np.cos(t))
-
-    def heading_to_merge(self, theta_net: Any) -> Any:
-        """Network heading (CCW from ``+x_net``) -> merge-frame heading (CCW from merge ``+x``).
-
-        Vectorised; the result is wrapped to ``[-pi, pi]``, rad.
-        """
-        t = np.asarray(theta_net, dtype=float) - self.lateral_angle_net_rad
-        return np.arctan2(np.sin(t), np.cos(t))
-
-    def track(self) -> TrackParams:
-        """The road as ``TrackParams`` (lane width, merge-lane length, road length), m."""
-        return TrackParams(
-            lane_width_m=self.lane_width_m,
-            merge_lane_length_m=self.merge_lane_length_m,
-            road_length_m=self.road_length_m,
-        )
-
-    def lane_index_at(self, x_merge: float) -> int:
-        """SUMO lane index of the merge edge whose centre is nearest to merge-frame ``x``, m.
-
-        0 (merge lane, centre ``x = lw``) for ``x > lw / 2``, else 1 (through lane, ``x = 0``);
-        the lane marking ``x = lw / 2`` itself counts as the through lane.
-        """
-        return 0 if float(x_merge) > self.lane_width_m / 2.0 else 1
-
-
-def _as_points(xy: Any, name: str) -> np.ndarray:
-    p = np.asarray(xy, dtype=float)
-    if p.ndim == 0 or p.shape[-1] != 2:
-        raise ValueError(f"{name}: expected an array of shape (..., 2), got shape {p.shape}")
-    return p
 
 
 def _normal_onward(lane: Any) -> list[Any]:
@@ -166,8 +91,24 @@ def _normal_onward(lane: Any) -> list[Any]:
     return [c for c in lane.getOutgoing() if c.getToLane().getEdge().getFunction() == ""]
 
 
+def _normal_incoming(lane: Any) -> list[Any]:
+    """Connections onto a lane from lanes of normal edges."""
+    return [c for c in lane.getIncomingConnections() if c.getFromLane().getEdge().getFunction() == ""]
+
+
 def _shape(lane: Any) -> np.ndarray:
     return np.asarray(lane.getShape(), dtype=float).reshape(-1, 2)
+
+
+def _via_lanes(net: Any, conn: Any) -> list[Any]:
+    """The internal lanes a connection passes (in driving order; empty without internal links)."""
+    lanes, via = [], conn.getViaLaneID()
+    while via:
+        lane = net.getLane(via)
+        lanes.append(lane)
+        nxt = [c for c in lane.getOutgoing() if c.getViaLaneID()]
+        via = nxt[0].getViaLaneID() if nxt else ""
+    return lanes
 
 
 def _read_net(path: Path) -> Any:
@@ -184,23 +125,237 @@ def _read_net(path: Path) -> Any:
         ) from None
 
 
-def _find_merge_edge(path: Path, net: Any) -> Any:
-    candidates = []
+def _candidates(net: Any) -> list[Any]:
+    """Normal edges with >= 2 lanes whose rightmost lane ends while its left neighbour continues."""
+    found = []
     for edge in net.getEdges(withInternal=False):
-        if edge.getFunction() != "" or len(edge.getLanes()) != 2:
+        lanes = edge.getLanes()
+        if edge.getFunction() == "" and len(lanes) >= 2 and not _normal_onward(lanes[0]) and _normal_onward(lanes[1]):
+            found.append(edge)
+    return sorted(found, key=lambda e: e.getID())
+
+
+def _pick(conns: list[Any], heading: float, lane_of) -> Any:
+    """The straightest of several connections (``dir="s"`` first, then the smallest turn)."""
+    def turn(c):
+        pts = _shape(lane_of(c))
+        d = pts[-1] - pts[0]
+        return abs(math.remainder(math.atan2(d[1], d[0]) - heading, 2 * math.pi))
+
+    return min(conns, key=lambda c: (c.getDirection() != "s", turn(c), lane_of(c).getID()))
+
+
+def _heading(lane: Any) -> float:
+    pts = _shape(lane)
+    d = pts[-1] - pts[-2] if len(pts) > 1 else np.array([1.0, 0.0])
+    return math.atan2(d[1], d[0])
+
+
+def _forward(net: Any, through_lane: Any, stop_edges: set[str], reach_m: float):
+    """The through road from ``through_lane`` on: ``(lanes, area_lanes)``.
+
+    ``lanes`` (normal and internal, in driving order) reach ``reach_m`` beyond the merge edge's
+    start or the end of the road; ``area_lanes`` is the prefix up to the first lane of an edge in
+    ``stop_edges`` (the next area's merge edge) or the end.
+    """
+    lanes, area_end, seen, length = [through_lane], None, {through_lane.getEdge().getID()}, through_lane.getLength()
+    while length < reach_m:
+        onward = _normal_onward(lanes[-1])
+        if not onward:
+            break
+        conn = _pick(onward, _heading(lanes[-1]), lambda c: c.getToLane())
+        nxt = conn.getToLane()
+        if nxt.getEdge().getID() in seen:
+            break
+        seen.add(nxt.getEdge().getID())
+        if area_end is None and nxt.getEdge().getID() in stop_edges:
+            area_end = len(lanes)
+        for lane in _via_lanes(net, conn) + [nxt]:
+            lanes.append(lane)
+            length += lane.getLength()
+    return lanes, lanes[:area_end] if area_end is not None else lanes
+
+
+def _backward(net: Any, lane: Any, reach_m: float, first: bool = True) -> list[Any]:
+    """Lanes (normal and internal, driving order) leading onto ``lane`` over ``reach_m``; with
+    ``first`` only the straightest predecessor at each step, else all of them (for edge sets)."""
+    out, frontier, length = [], [(lane, 0.0)], 0.0
+    seen = {lane.getID()}
+    while frontier:
+        cur, dist = frontier.pop()
+        if dist >= reach_m:
             continue
-        right, left = edge.getLanes()  # SUMO lane index 0 = rightmost
-        if not _normal_onward(right) and _normal_onward(left):
-            candidates.append(edge)
+        conns = _normal_incoming(cur)
+        if first and conns:
+            conns = [_pick(conns, _heading(cur), lambda c: c.getFromLane())]
+        for conn in conns:
+            prev = conn.getFromLane()
+            if prev.getID() in seen:
+                continue
+            seen.add(prev.getID())
+            chain = [prev] + _via_lanes(net, conn)
+            out[:0] = chain
+            frontier.append((prev, dist + sum(lane.getLength() for lane in chain)))
+    return out
+
+
+JOIN_M = 1.0
+"""Consecutive lane shapes whose end and start are closer than this are joined at the midpoint
+(netconvert leaves gaps and overlaps of a few cm at nodes without internal lanes), m."""
+
+
+def _polyline(lanes: list[Any]) -> np.ndarray:
+    """The lanes' centre lines joined into one polyline, in driving order.
+
+    Ends closer than ``JOIN_M`` are joined at their midpoint; points that do not advance along
+    the line (repeated points, a lane starting a few cm behind the previous one's end, a
+    zero-length internal lane) are dropped.
+    """
+    out: list[np.ndarray] = []
+    for lane in lanes:
+        pts = list(_shape(lane))
+        if out and np.hypot(*(pts[0] - out[-1])) < JOIN_M:
+            out[-1] = 0.5 * (out[-1] + pts[0])
+            pts = pts[1:]
+        for q in pts:
+            if len(out) >= 2:
+                d_prev, d_new = out[-1] - out[-2], q - out[-1]
+                if np.hypot(*d_new) < 1e-3 or d_new @ d_prev <= 0.0:
+                    continue
+            elif out and np.hypot(*(q - out[-1])) < 1e-3:
+                continue
+            out.append(np.asarray(q, dtype=float))
+    return np.asarray(out)
+
+
+class _Unusable(Exception):
+    """A candidate edge that gives no merge area (the reason is the message)."""
+
+
+def _area(path: Path, net: Any, edge: Any, stop_edges: set[str]) -> MergeFrame:
+    merge_lane, through_lane = edge.getLanes()[0], edge.getLanes()[1]
+    reach = merge_lane.getLength() + MAX_AREA_BEYOND_MERGE_M + BEYOND_END_M
+    lanes, area_lanes = _forward(net, through_lane, stop_edges, reach)
+    upstream = _backward(net, through_lane, APPROACH_M)
+    ref = _polyline(upstream + lanes)
+    start, merge_pts = _shape(through_lane)[0], _shape(merge_lane)
+    end = _polyline(area_lanes)[-1]
+    axis = end - start
+    axis_len = float(np.hypot(*axis))
+    if axis_len < 1e-6:
+        raise _Unusable(f"the through road starting at lane {through_lane.getID()} has no length")
+    along = axis / axis_len
+    lateral = np.array([along[1], -along[0]])  # along turned by -90 deg: the driver's right
+    straight = np.abs((ref - start) @ lateral).max() <= STRAIGHT_TOLERANCE_M
+    if straight:
+        origin = start + float((merge_pts[0] - start) @ along) * along
+        extra = {}
+    else:
+        probe = MergeFrame(str(path), (0.0, 0.0), (1.0, 0.0), (0.0, -1.0), 1.0, 1.0, 1.0, edge.getID(),
+                           merge_lane.getID(), through_lane.getID(), (), tuple(map(tuple, ref)))
+        s0, _ = probe._curve.project(merge_pts[:1])
+        s0 = float(s0[0])
+        phi = float(probe._curve.phi(np.array([s0]))[0])
+        origin = probe._curve.point(np.array([s0]))[0]
+        along = np.array([math.cos(phi), math.sin(phi)])
+        lateral = np.array([along[1], -along[0]])
+        extra = {"reference_net": tuple((float(a), float(b)) for a, b in ref), "origin_s_m": s0}
+    frame = MergeFrame(str(path), (float(origin[0]), float(origin[1])), (float(along[0]), float(along[1])),
+                       (float(lateral[0]), float(lateral[1])), 1.0, 1.0, 1.0, edge.getID(), merge_lane.getID(),
+                       through_lane.getID(), (), **extra)
+    radius = math.inf
+    if not straight:
+        kappa = frame._curve.max_curvature(frame.origin_s_m, frame.origin_s_m + float(frame.to_merge(end)[1]))
+        radius = 1.0 / kappa if kappa > 0 else math.inf
+        if radius < MIN_RADIUS_M:
+            raise _Unusable(f"the through road curves with a radius of {radius:.0f} m; the merge frame needs "
+                            f">= {MIN_RADIUS_M:g} m (cei_sumo.sumo.frame.MIN_RADIUS_M)")
+    offsets_y = frame.to_merge(merge_pts)
+    measured = float(offsets_y[:, 0].mean() if straight else np.median(offsets_y[:, 0]))
+    nominal = 0.5 * (merge_lane.getWidth() + through_lane.getWidth())
+    tol = STRAIGHT_TOLERANCE_M if straight else CURVED_TOLERANCE_M
+    if np.abs(offsets_y[:, 0] - measured).max() > tol:
+        raise _Unusable(f"merge lane {merge_lane.getID()} is not parallel to the through lane "
+                        f"(offsets {offsets_y[:, 0].min():.3f} to {offsets_y[:, 0].max():.3f} m)")
+    if measured <= 0.0:
+        raise _Unusable(f"merge lane {merge_lane.getID()} lies left of the through lane; the merge frame needs "
+                        "right-hand traffic (merge lane on the driver's right)")
+    if abs(measured - nominal) > tol:
+        raise _Unusable(f"lane centres are {measured:.3f} m apart but the lane widths are "
+                        f"{merge_lane.getWidth():g} and {through_lane.getWidth():g} m")
+    spacing = measured if straight else nominal  # straight: today's measured value; curves: as in the file
+    merge_len = float(offsets_y[-1, 1])
+    area_end_y = float(frame.to_merge(end)[1])
+    road_len = min(area_end_y, merge_len + MAX_AREA_BEYOND_MERGE_M)
+    if merge_len <= 0.0 or road_len < merge_len:
+        raise _Unusable(f"merge lane {merge_lane.getID()} has length {merge_len:.3f} m and the through road "
+                        f"{road_len:.3f} m; expected 0 < merge lane <= through road")
+    route = []
+    for lane in area_lanes:
+        e = lane.getEdge()
+        if e.getFunction() == "" and e.getID() not in route:
+            route.append(e.getID())
+    ramp = _backward(net, merge_lane, APPROACH_M, first=False)
+    onto_merge = {c.getFromLane().getEdge().getID() for c in merge_lane.getIncomingConnections()}
+    perceived = []
+    for lane in upstream + lanes + ramp + [merge_lane]:
+        if lane.getEdge().getID() not in perceived:
+            perceived.append(lane.getEdge().getID())
+    return MergeFrame(
+        net_file=str(path), origin_net=frame.origin_net, along_net=frame.along_net,
+        lateral_net=frame.lateral_net, lane_width_m=spacing, merge_lane_length_m=merge_len,
+        road_length_m=road_len, merge_edge_id=edge.getID(), merge_lane_id=merge_lane.getID(),
+        through_lane_id=through_lane.getID(), route_edges=tuple(route), min_radius_m=radius,
+        perceived_edges=tuple(perceived),
+        ramp_edges=tuple(sorted(onto_merge | {lane.getEdge().getID() for lane in ramp} | {edge.getID()})),
+        **extra,
+    )
+
+
+def read_merge_areas(path: str | Path) -> tuple[MergeFrame, ...]:
+    """Every merge area of a SUMO ``.net.xml`` (module docstring), upstream areas first.
+
+    Candidates that give no usable area (a curve tighter than ``MIN_RADIUS_M``, lanes not
+    parallel, left-hand traffic) are skipped with a ``UserWarning`` when others are usable.
+    Raises ``NetworkError`` (one line naming the file) for a missing or unreadable file or a
+    network without a usable merge area.
+    """
+    path = Path(path).resolve()
+    net = _read_net(path)
+    candidates = _candidates(net)
     if not candidates:
-        raise NetworkError(
-            f"{path}: no merge lane found (expected a 2-lane edge whose right lane ends "
-            f"while its left lane continues onto a following edge){_no_merge_hint(net)}"
-        )
-    if len(candidates) > 1:
-        ids = ", ".join(sorted(e.getID() for e in candidates))
-        raise NetworkError(f"{path}: several candidate merge edges ({ids}); expected exactly one")
-    return candidates[0]
+        raise NetworkError(f"{path}: no merge lane found (expected an edge with >= 2 lanes whose rightmost lane "
+                           f"ends while its left neighbour continues onto a following edge){_no_merge_hint(net)}")
+    usable, reasons = {e.getID() for e in candidates}, {}
+    for _ in range(2):  # the second pass ends areas only at the next *usable* area
+        areas = []
+        for edge in candidates:
+            if edge.getID() not in usable:
+                continue
+            try:
+                areas.append(_area(path, net, edge, usable - {edge.getID()}))
+            except _Unusable as why:
+                reasons[edge.getID()] = str(why)
+        if not reasons.keys() & usable:
+            break
+        usable -= reasons.keys()
+    if not areas:
+        listed = "; ".join(f"{eid}: {why}" for eid, why in list(reasons.items())[:LISTED_CANDIDATES])
+        more = f" (and {len(reasons) - LISTED_CANDIDATES} more)" if len(reasons) > LISTED_CANDIDATES else ""
+        raise NetworkError(f"{path}: no usable merge area among {len(candidates)} candidate edge(s): {listed}{more}")
+    if reasons:
+        warnings.warn(f"{path}: merge area(s) skipped: " + "; ".join(f"{k}: {v}" for k, v in reasons.items()),
+                      stacklevel=2)
+    downstream = {a.merge_edge_id: sum(a.merge_edge_id in b.route_edges[1:] for b in areas) for a in areas}
+    return tuple(sorted(areas, key=lambda a: (downstream[a.merge_edge_id], a.merge_edge_id)))
+
+
+def read_merge_network(path: str | Path) -> MergeFrame:
+    """The first (most upstream) merge area of a SUMO ``.net.xml``: the frame of a pair run.
+
+    See :func:`read_merge_areas` (the plugin uses every area) for the errors raised.
+    """
+    return read_merge_areas(path)[0]
 
 
 def _no_merge_hint(net: Any) -> str:
@@ -213,107 +368,14 @@ def _no_merge_hint(net: Any) -> str:
         if len(feeders) >= 2 and len(edge.getLanes()) == 1:
             return (f"; edges {' and '.join(feeders)} join edge {edge.getID()} at node "
                     f"{edge.getFromNode().getID()} without an acceleration lane: vehicles on different edges "
-                    "cannot change lanes into each other, so model the acceleration lane as the right lane "
-                    "of a 2-lane edge that the ramp feeds (see networks/onramp)")
-    counts = sorted({len(e.getLanes()) for e in net.getEdges(withInternal=False) if e.getFunction() == ""})
-    if counts and max(counts) > 2:
-        return f"; the network's edges have {', '.join(map(str, counts))} lanes (the CEI merge frame has two)"
+                    "cannot change lanes into each other, so model the acceleration lane as the rightmost lane "
+                    "of an edge that the ramp feeds (netconvert --ramps.guess builds one; see networks/onramp)")
+    multi = sorted(e.getID() for e in net.getEdges(withInternal=False) if len(e.getLanes()) >= 2)
+    if multi:
+        more = f" and {len(multi) - LISTED_CANDIDATES} more" if len(multi) > LISTED_CANDIDATES else ""
+        return (f"; edges with >= 2 lanes: {', '.join(multi[:LISTED_CANDIDATES])}{more}, "
+                "but in none of them the rightmost lane ends")
     return ""
-
-
-def _follow_through_road(path: Path, through_lane: Any) -> list[Any]:
-    """The through lane and the lanes it continues onto, until one has no onward connection."""
-    lanes = [through_lane]
-    seen = {through_lane.getEdge().getID()}
-    while True:
-        onward = _normal_onward(lanes[-1])
-        if not onward:
-            return lanes
-        if len(onward) > 1:
-            onward = [c for c in onward if c.getDirection() == "s"]
-        if len(onward) != 1:
-            raise NetworkError(
-                f"{path}: through lane {lanes[-1].getID()} does not continue onto exactly one "
-                "straight lane; the merge frame needs a single through road"
-            )
-        nxt = onward[0].getToLane()
-        if nxt.getEdge().getID() in seen:
-            raise NetworkError(f"{path}: the through road loops back onto edge {nxt.getEdge().getID()}")
-        seen.add(nxt.getEdge().getID())
-        lanes.append(nxt)
-
-
-def read_merge_network(path: str | Path) -> MergeFrame:
-    """Read a SUMO ``.net.xml`` and derive its merge frame (SPEC section 1; module docstring).
-
-    Raises ``NetworkError`` (one line naming the file) for a missing or unreadable file, a
-    network without a merge lane, or a road that is not straight.
-    """
-    path = Path(path).resolve()
-    net = _read_net(path)
-    merge_edge = _find_merge_edge(path, net)
-    merge_lane, through_lane = merge_edge.getLanes()
-    through = _follow_through_road(path, through_lane)
-
-    start = _shape(through_lane)[0]
-    end = _shape(through[-1])[-1]
-    axis = end - start
-    axis_len = float(np.hypot(*axis))
-    if axis_len < 1e-6:
-        raise NetworkError(f"{path}: the through road starting at lane {through_lane.getID()} has no length")
-    along = axis / axis_len
-    lateral = np.array([along[1], -along[0]])  # along turned by -90 deg: the driver's right
-
-    for lane in through:
-        dev = np.abs((_shape(lane) - start) @ lateral).max()
-        if dev > STRAIGHT_TOLERANCE_M:
-            raise NetworkError(
-                f"{path}: lane {lane.getID()} deviates {dev:.3f} m from the through road's axis; "
-                "the merge frame needs a straight road"
-            )
-    merge_pts = _shape(merge_lane)
-    offsets = (merge_pts - start) @ lateral
-    spacing = float(offsets.mean())
-    if np.abs(offsets - spacing).max() > STRAIGHT_TOLERANCE_M:
-        raise NetworkError(
-            f"{path}: merge lane {merge_lane.getID()} is not parallel to the through lane; "
-            "the merge frame needs a straight road"
-        )
-    if spacing <= 0.0:
-        raise NetworkError(
-            f"{path}: merge lane {merge_lane.getID()} lies left of the through lane; the merge frame "
-            "needs right-hand traffic (merge lane on the driver's right)"
-        )
-    nominal = 0.5 * (merge_lane.getWidth() + through_lane.getWidth())
-    if abs(spacing - nominal) > STRAIGHT_TOLERANCE_M:
-        raise NetworkError(
-            f"{path}: lane centres are {spacing:.3f} m apart but the lane widths are "
-            f"{merge_lane.getWidth():g} and {through_lane.getWidth():g} m"
-        )
-
-    along_pos = (merge_pts - start) @ along
-    y0 = float(along_pos[0])
-    origin = start + y0 * along
-    merge_len = float(along_pos[-1]) - y0
-    road_len = axis_len - y0
-    if merge_len <= 0.0 or road_len < merge_len:
-        raise NetworkError(
-            f"{path}: merge lane {merge_lane.getID()} has length {merge_len:.3f} m and the through "
-            f"road {road_len:.3f} m; expected 0 < merge lane <= through road"
-        )
-    return MergeFrame(
-        net_file=str(path),
-        origin_net=(float(origin[0]), float(origin[1])),
-        along_net=(float(along[0]), float(along[1])),
-        lateral_net=(float(lateral[0]), float(lateral[1])),
-        lane_width_m=spacing,
-        merge_lane_length_m=merge_len,
-        road_length_m=road_len,
-        merge_edge_id=merge_edge.getID(),
-        merge_lane_id=merge_lane.getID(),
-        through_lane_id=through_lane.getID(),
-        route_edges=tuple(lane.getEdge().getID() for lane in through),
-    )
 
 
 def netconvert_binary() -> str:
@@ -381,9 +443,8 @@ def build_network(source_dir: str | Path, output: str | Path | None = None) -> P
 
 
 def default_network() -> Path:
-    """The packaged merge network ``networks/merge/merge.net.xml`` of the source tree.
+    """The packaged merge network ``networks/merge/merge.net.xml`` (installed package data or the
+    source tree, :mod:`cei_sumo.resources`); not checked for existence here."""
+    from ..resources import network_path
 
-    Located relative to this file (``<repo>/cei_sumo/sumo/network.py``); not checked for
-    existence here (``read_merge_network`` reports a missing file).
-    """
-    return Path(__file__).resolve().parents[2] / "networks" / "merge" / "merge.net.xml"
+    return network_path("default")

@@ -1,0 +1,69 @@
+"""What the plugin records per merge, and when it hands a vehicle back (:mod:`cei_sumo.plugin`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class HandBack:
+    """When a driven vehicle goes back to SUMO's models (module docstring)."""
+
+    lateral_tol_m: float = 0.15
+    """Largest distance of the centre from the through-lane centre, m."""
+    heading_tol_rad: float = 0.01
+    """Largest heading deviation from the road direction, rad."""
+    calm_steps: int = 25
+    """Steps with the plan continued and the perceived risk ``<= rho`` (0.5 s at 50 Hz)."""
+    max_sumo_decel_mps2: float = 2.0
+    """SUMO's car-following speed behind the current leader may be at most this much below the
+    current speed per second (else the hand-back waits: SUMO would brake at once), m/s^2."""
+    handover_max_s: float = 10.0
+    """Longest hand-over phase (speed matched to SUMO's choice) before handing back anyway, s."""
+    end_margin_m: float = 10.0
+    """Hand back unconditionally when the front is this close to the end of the through road, m."""
+
+
+@dataclass
+class MergeRecord:
+    """What happened to one driven vehicle (merge frame, SI)."""
+
+    vehicle_id: str
+    role: str
+    """``merge`` (taken over in the merge lane) or ``through``."""
+    area: str = ""
+    """The merge area (its merge edge id) the vehicle was taken over in."""
+    take_over_t_s: float = math.nan
+    take_over_y_m: float = math.nan
+    take_over_speed_mps: float = math.nan
+    crossing_t_s: float = math.nan
+    """Last crossing of the lane marking ``x = lw/2`` into the through lane."""
+    crossing_y_m: float = math.nan
+    leader_gap_m: float = math.nan
+    """Bumper-to-bumper gap to the through-lane leader at the crossing (nan: none)."""
+    follower_gap_m: float = math.nan
+    """Bumper-to-bumper gap to the through-lane follower at the crossing (nan: none)."""
+    follower_id: str = ""
+    leader_id: str = ""
+    aborts: int = 0
+    """Crossings back into the merge lane."""
+    collision_with: str = ""
+    """The first vehicle our own oriented-rectangle check found it overlapping."""
+    max_others: int = 0
+    """Most other vehicles perceived at once."""
+    hand_back_t_s: float = math.nan
+    hand_back_y_m: float = math.nan
+    hand_back_speed_mps: float = math.nan
+    hand_back_reason: str = ""
+    handover_s: float = 0.0
+    """Length of the hand-over phase (speed matched to SUMO's) before the hand-back, s."""
+    jump_position_m: float = math.nan
+    """After hand-back: SUMO's position minus the position extrapolated with the speed and
+    heading at hand-back, one step later (centre, m)."""
+    jump_lateral_m: float = math.nan
+    """After hand-back: change of the lateral position ``x`` in that step, m."""
+    jump_speed_mps: float = math.nan
+    """After hand-back: SUMO's speed minus the speed at hand-back, one step later, m/s."""
+    driver: dict = field(default_factory=dict)
+    """The driver's summary: replans, emergency plans, solver failures and times."""
