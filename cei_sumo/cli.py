@@ -37,8 +37,14 @@ class InputError(Exception):
 def _run(args: argparse.Namespace) -> int:
     from .simulation import RunConfig, describe, run
 
-    if args.network is not None and not Path(args.network).is_file():
-        raise InputError(f"--network: no such file: {args.network}")
+    if args.network is not None:
+        from .resources import network_path, packaged_networks
+
+        resolved = network_path(args.network)
+        if not resolved.is_file():
+            raise InputError(f"--network: no such file or packaged network: {args.network} "
+                             f"(packaged: {', '.join(packaged_networks())})")
+        args.network = str(resolved)
     controllers, options = _controllers(args)
     config = RunConfig(
         gap_m=args.gap,
@@ -100,8 +106,10 @@ def _net_build(args: argparse.Namespace) -> int:
 
 
 def _traffic(args: argparse.Namespace) -> int:
+    from .resources import scenario_path
     from .traffic import describe, load_traffic, run_traffic
 
+    args.scenario = str(scenario_path(args.scenario))
     if not Path(args.scenario).is_file():
         raise InputError(f"{args.scenario}: no such traffic scenario file")
     config = load_traffic(args.scenario)
@@ -145,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     r.add_argument("--rho-merge", type=float, default=0.625, help="merging driver's risk threshold")
     r.add_argument("--rho-through", type=float, default=0.65, help="through driver's risk threshold")
-    r.add_argument("--network", default=None, help="a .net.xml with a merge lane (default: networks/merge)")
+    r.add_argument("--network", default=None, help="a packaged network (merge, onramp) or a .net.xml with a merge lane (default: merge)")
     r.add_argument("--out", default="results/run", help="output folder (default results/run)")
     r.add_argument("--controller", default="cei", metavar="NAME",
                    help="driver of both vehicles: cei (default), keep-lane (keep speed and lane), "
@@ -174,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     nb.set_defaults(func=_net_build)
 
     b = sub.add_parser("batch", help="run a scenario file's experiment")
-    b.add_argument("scenario", help="scenario TOML file")
+    b.add_argument("scenario", help="scenario TOML file, or a packaged scenario's name (paper, smoke ...)")
     b.add_argument("--out", required=True, help="results folder (re-run to resume)")
     b.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     b.add_argument("--engine", choices=["processes", "dask"], default="processes")

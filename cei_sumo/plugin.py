@@ -89,7 +89,7 @@ from .model.vehicle import step as vehicle_step
 from .params import DESIRED_SPEED_MPS, DriverParams, override
 from .records import HandBack, MergeRecord
 from .resources import network_path
-from .sumo.bridge import SumoBridge, centre_from_front, net_heading_rad
+from .sumo.bridge import SumoBridge, net_heading_rad, pose_to_net, poses_to_merge
 from .sumo.network import MergeFrame, read_merge_areas
 
 __all__ = ["CEIPlugin", "HandBack", "MergeRecord", "select_others"]
@@ -360,8 +360,8 @@ class CEIPlugin:
             self._advance(d)
 
     def _read(self) -> tuple[dict[str, tuple], dict[str, tuple[str, int]]]:
-        """SUMO's pose of every vehicle near a merge area, read once: ``vid -> (centre_net (2,),
-        heading_net, speed, accel, length)``, and ``vid -> (road id, lane index)``."""
+        """SUMO's pose of every vehicle near a merge area, read once: ``vid -> (front bumper
+        (x_net, y_net), heading_net, speed, accel, length)``, and ``vid -> (road id, lane index)``."""
         veh, edge = self.api.vehicle, self.api.edge
         ids: list[str] = []
         seen: set[str] = set()
@@ -377,8 +377,7 @@ class CEIPlugin:
                 continue
             length = veh.getLength(vid)
             th = float(net_heading_rad(veh.getAngle(vid)))
-            c = centre_from_front(np.array(veh.getPosition(vid)), th, length)
-            raw[vid] = (c, th, veh.getSpeed(vid), veh.getAcceleration(vid), length)
+            raw[vid] = (veh.getPosition(vid), th, veh.getSpeed(vid), veh.getAcceleration(vid), length)
         return raw, roads
 
     def _in_areas(self, raw: dict, roads: dict) -> list[dict[str, np.ndarray]]:
@@ -390,15 +389,15 @@ class CEIPlugin:
             vids = [vid for vid in raw if roads[vid][0] in edges]
             states: dict[str, np.ndarray] = {}
             if vids:
-                xy = area.to_merge(np.array([raw[v][0] for v in vids]))
-                th = area.heading_to_merge(np.array([raw[v][1] for v in vids]), xy[:, 1])
+                poses = poses_to_merge(area, [raw[v][0] for v in vids], [raw[v][1] for v in vids],
+                                       [raw[v][4] for v in vids])
                 half = area.lane_width_m / 2
                 for k, vid in enumerate(vids):
                     _, _, v, a, length = raw[vid]
-                    x, y = xy[k]
+                    x, y, th = poses[k]
                     if x > half and y < area.merge_lane_length_m:
                         self._seen_merging.add((i, vid))
-                    states[vid] = np.array([x, y, float(th[k]), v, a, length])
+                    states[vid] = np.array([x, y, th, v, a, length])
             out.append(states)
         return out
 
@@ -412,14 +411,12 @@ class CEIPlugin:
             states[d.area][d.vehicle_id] = np.array([x, y, th, v, d.accel_mps2, length])
             if len(self.areas) == 1:
                 continue
-            net_xy = own.to_net(np.array([x, y]))
-            th_net = float(own.heading_to_net(th, y))
+            front, th_net = pose_to_net(own, x, y, th, length)
             road = roads.get(d.vehicle_id, ("",))[0]
             for i, area in enumerate(self.areas):
                 if i != d.area and road in self._perceived[i]:
-                    xo, yo = area.to_merge(net_xy)
-                    states[i][d.vehicle_id] = np.array([xo, yo, float(area.heading_to_merge(th_net, yo)), v,
-                                                        d.accel_mps2, length])
+                    xo, yo, tho = poses_to_merge(area, [front], [th_net], [length])[0]
+                    states[i][d.vehicle_id] = np.array([xo, yo, tho, v, d.accel_mps2, length])
 
     def _can_take_over(self, vid: str, i: int, road: tuple[str, int], s: np.ndarray) -> bool:
         area = self.areas[i]

@@ -50,11 +50,13 @@ def network_path(name_or_path: str | Path, base_dir: str | Path | None = None) -
     checked for existence (the network reader reports a missing file with its path).
     """
     text = str(name_or_path)
-    name = DEFAULT_NETWORK if text == "default" else text
+    packaged = packaged_networks()
+    if text == "default" and DEFAULT_NETWORK in packaged:
+        return packaged[DEFAULT_NETWORK]
+    name = text
     path = Path(text) if base_dir is None else Path(base_dir) / text
     if path.is_file():
         return path.resolve()
-    packaged = packaged_networks()
     if name in packaged:
         return packaged[name]
     return path.resolve()

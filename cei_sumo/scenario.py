@@ -156,8 +156,10 @@ def content_hash(data: dict) -> str:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read, validate and expand a scenario file. Raises :class:`ScenarioError`."""
+    from .resources import scenario_path
+
     shown = str(path)
-    path = Path(path)
+    path = scenario_path(path)  # a packaged scenario's name ("paper", "smoke") or a path
     try:
         text = path.read_bytes()
     except FileNotFoundError:
@@ -406,10 +408,11 @@ def _controllers(data: dict, merge: dict, through: dict) -> dict[str, str]:
 
 
 def _network(value: Any, base_dir: Path, frames: dict) -> str:
-    from .sumo.network import NetworkError, default_network, read_merge_network
+    from .resources import network_path
+    from .sumo.network import NetworkError, read_merge_network
 
     name = _string("network", value)
-    path = default_network() if name == "default" else (base_dir / name).resolve()
+    path = network_path(name, base_dir)  # "default", a packaged name ("onramp") or a path
     if not path.is_file():
         raise _Bad("network", f"no such file: {path}")
     key = str(path)

@@ -53,7 +53,8 @@ import pandas as pd
 from .params import DESIRED_SPEED_MPS, STEP_S
 from .sumo import baseline
 from .sumo.bridge import sumo_binary
-from .sumo.network import default_network, read_merge_network
+from .resources import network_path
+from .sumo.network import read_merge_network
 
 try:
     import tomllib
@@ -65,7 +66,7 @@ except ImportError:  # Python 3.10
 class TrafficConfig:
     """A traffic scenario; see the module docstring."""
 
-    network: str = str(default_network().parents[1] / "onramp" / "onramp.net.xml")
+    network: str = str(network_path("onramp"))
     duration_s: float = 330.0
     warmup_s: float = 30.0
     seed: int = 0
@@ -107,7 +108,7 @@ def load_traffic(path: str | Path) -> TrafficConfig:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} (expected {sorted(known)})")
     kw = {k: data[k] for k in ("duration_s", "warmup_s", "seed", "lane_change_model") if k in data}
     if "network" in data:
-        kw["network"] = str((path.parent / data["network"]).resolve())
+        kw["network"] = str(network_path(data["network"], path.parent))  # a packaged name or a path
     flows = data.get("flows", {})
     for k in ("through_veh_per_h", "ramp_veh_per_h", "cei_every"):
         if k in flows:

@@ -70,6 +70,35 @@ def centre_from_front(front_xy, theta_net_rad, length_m):
     return f - 0.5 * length_m * np.stack([np.cos(theta_net_rad), np.sin(theta_net_rad)], axis=-1)
 
 
+def pose_to_net(frame: MergeFrame, x: float, y: float, theta: float, length_m: float) -> tuple[np.ndarray, float]:
+    """SUMO's front bumper ``(x_net, y_net)`` and network heading of a merge-frame centre pose.
+
+    On a straight road: the centre mapped to the network plus ``length/2`` along the heading.
+    On a curve the front is mapped from the frame (``centre + length/2`` along ``theta`` in the
+    frame), so a vehicle at ``x = 0`` has its front on the through lane's centre line too; the
+    heading is the one at the front (SPEC section 10).
+    """
+    if frame.straight:
+        theta_net = float(frame.heading_to_net(theta))
+        return front_from_centre(frame.to_net(np.array([x, y])), theta_net, length_m), theta_net
+    front = np.array([x + 0.5 * length_m * math.cos(theta), y + 0.5 * length_m * math.sin(theta)])
+    return frame.to_net(front), float(frame.heading_to_net(theta, front[1]))
+
+
+def poses_to_merge(frame: MergeFrame, front_net, theta_net, length_m) -> np.ndarray:
+    """Merge-frame centre poses ``(n, 3)`` ``(x, y, theta)`` of SUMO front bumpers ``(n, 2)`` with
+    network headings ``(n,)`` and lengths ``(n,)``; the inverse of :func:`pose_to_net`."""
+    front_net, theta_net = np.asarray(front_net, dtype=float), np.asarray(theta_net, dtype=float)
+    length_m = np.asarray(length_m, dtype=float)
+    if frame.straight:
+        xy = frame.to_merge(centre_from_front(front_net, theta_net, length_m[..., None]))
+        return np.column_stack([xy, frame.heading_to_merge(theta_net)])
+    front = frame.to_merge(front_net)
+    theta = frame.heading_to_merge(theta_net, front[:, 1])
+    centre = front - 0.5 * length_m[:, None] * np.column_stack([np.cos(theta), np.sin(theta)])
+    return np.column_stack([centre, theta])
+
+
 @dataclass(frozen=True)
 class VehicleState:
     """A vehicle's state in the merge frame: centre ``(x, y)`` m, heading rad, speed m/s."""
@@ -282,9 +311,7 @@ class SumoBridge:
         frame = frame or self.frame
         length = self.controlled[vehicle_id].length_m
         x, y, theta, v = (float(s) for s in state)
-        centre = frame.to_net(np.array([x, y]))
-        theta_net = float(frame.heading_to_net(theta, y))
-        fx, fy = front_from_centre(centre, theta_net, length)
+        (fx, fy), theta_net = pose_to_net(frame, x, y, theta, length)
         self.api.vehicle.setSpeed(vehicle_id, max(v, 0.0))
         self.api.vehicle.moveToXY(
             vehicle_id, "", -1, float(fx), float(fy), float(sumo_angle_deg(theta_net)), keepRoute=3
@@ -300,13 +327,12 @@ class SumoBridge:
         veh = self.api.vehicle
         length = veh.getLength(vehicle_id)
         theta_net = float(net_heading_rad(veh.getAngle(vehicle_id)))
-        centre_net = centre_from_front(np.array(veh.getPosition(vehicle_id)), theta_net, length)
-        x, y = frame.to_merge(centre_net)
+        x, y, theta = poses_to_merge(frame, [veh.getPosition(vehicle_id)], [theta_net], [length])[0]
         return VehicleState(
             vehicle_id=vehicle_id,
             x_m=float(x),
             y_m=float(y),
-            heading_rad=float(frame.heading_to_merge(theta_net, y)),
+            heading_rad=float(theta),
             speed_mps=float(veh.getSpeed(vehicle_id)),
             accel_mps2=float(veh.getAcceleration(vehicle_id)),
             lane_index=int(veh.getLaneIndex(vehicle_id)),

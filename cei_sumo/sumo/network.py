@@ -239,7 +239,9 @@ def _area(path: Path, net: Any, edge: Any, stop_edges: set[str]) -> MergeFrame:
     upstream = _backward(net, through_lane, APPROACH_M)
     ref = _polyline(upstream + lanes)
     start, merge_pts = _shape(through_lane)[0], _shape(merge_lane)
-    end = _polyline(area_lanes)[-1]
+    nxt = [lane for lane in lanes[len(area_lanes):] if lane.getEdge().getID() in stop_edges]
+    # the area ends where the next area's merge lane starts, else at the end of the road
+    end = _shape(nxt[0].getEdge().getLanes()[0])[0] if nxt else _polyline(area_lanes)[-1]
     axis = end - start
     axis_len = float(np.hypot(*axis))
     if axis_len < 1e-6:
