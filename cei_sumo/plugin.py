@@ -10,24 +10,33 @@ Usage, in your own script (``conn`` is the ``traci`` or ``libsumo`` module, or a
 
 or, without a step listener, call ``cei.step()`` once after every ``simulationStep()``.
 
-**Which vehicles.** Those named in ``ids`` and those whose vType is in ``vtypes``. Each is
-taken over once: when it is on the merge edge of the network (the edge that carries the merge
-lane, :mod:`.sumo.network`) with its centre at ``y >= take_over_y_m`` and before the end of the
-merge lane. A vehicle in the merge lane then gets a merging CEI driver, one in the through lane a
-through-lane CEI driver. The merge frame is derived from the network of the running simulation
-(``simulation.getOption("net-file")``) unless ``net_file`` is given; a network without a merge
-area raises :class:`~.sumo.network.NetworkError` at :meth:`CEIPlugin.attach`.
+**Which vehicles.** Those named in ``ids`` and those whose vType is in ``vtypes``. The network
+(the running simulation's ``net-file`` unless ``net_file`` names a packaged network or a file)
+may hold several **merge areas** (:func:`~.sumo.network.read_merge_areas`: any edge with >= 2
+lanes whose rightmost lane ends while its left neighbour continues, curved or straight); a
+network without one raises :class:`~.sumo.network.NetworkError` at :meth:`CEIPlugin.attach`.
+A selected vehicle is taken over in **every area it enters**, once per area: when it is on the
+area's merge edge, in its merge lane or its through lane (SUMO lane index 0 or 1; lanes further
+left stay SUMO's), with its centre at ``y >= take_over_y_m`` and before the end of the merge lane.
+A vehicle in the merge lane then gets a merging CEI driver, one in the through lane a
+through-lane CEI driver, with that area's track (lane width and merge-lane length from the
+network). It is handed back before the next area starts (``end_of_road`` at the latest), so a
+through-lane CEI vehicle meets each ramp as a through-lane driver.
 
 **What the driver perceives.** Up to ``max_others`` (3) vehicles, CEI-driven or SUMO-driven,
-within ``perception_range_m`` (:func:`select_others`): the nearest through-lane vehicle ahead
-(leader), the nearest through-lane vehicle behind (follower) and the nearest vehicle in the
-merge lane; its collision risk is the max over them (:mod:`.model.multi`).
+within ``perception_range_m`` (:func:`select_others`), all in the frame of the area the driver
+is in (vehicles read once per step on the area's ``perceived_edges``; other driven vehicles
+through their model state): the nearest through-lane vehicle ahead (leader), the nearest
+through-lane vehicle behind (follower) and the nearest vehicle in the merge lane; its collision
+risk is the max over them (:mod:`.model.multi`). A vehicle in a lane further left counts once
+its body reaches the through lane (``x >= -(lw/2 + w/2)``).
 
 **Side effects on a vehicle while it is driven** (and nothing else; other vehicles are never
 touched):
 
-- ``vehicle.setLaneChangeMode(id, 0)`` already when a selected vehicle is on the merge edge or
-  on an edge leading onto the merge lane (the ramp) but not yet taken over ("armed"): otherwise
+- ``vehicle.setLaneChangeMode(id, 0)`` already when a selected vehicle is in a merge lane or
+  on an edge leading onto one (the ramp) but not yet taken over ("armed"; restored if it leaves
+  those edges without a take-over): otherwise
   SUMO's lane-change model may change it into the through lane in the step it enters the merge
   lane, before the plugin sees it there (its car-following stays SUMO's until take-over);
 - ``vehicle.setSpeedMode(id, 0)`` at take-over (the previous modes are read with
@@ -60,7 +69,10 @@ getFollowSpeed)``) at no more than ``max_sumo_decel_mps2`` / the model's acceler
 holds (``reason = "merged"`` or, after ``handover_max_s``, ``"handover_timeout"``).
 
 It is also handed back, whatever its state, when its front comes within ``end_margin_m`` of the
-end of the straight through road (``reason = "end_of_road"``), and on :meth:`CEIPlugin.detach`
+end of its area (the next area's start or the end of the road; ``reason = "end_of_road"``), when
+a merging vehicle has stood in the merge lane for ``stall_s`` (``reason = "stalled"``: on a short
+acceleration lane the model can stop before the end and not start again; SUMO's lane-change
+model then finishes the merge; counted, not hidden), and on :meth:`CEIPlugin.detach`
 (``reason = "detach"``). A vehicle that leaves the simulation while driven is dropped
 (``reason = "left"``). With ``traci`` (socket), ``traci.close()`` detaches a plugin registered as
 a step listener; ``libsumo.close()`` does not call listeners: call :meth:`CEIPlugin.detach`
@@ -112,6 +124,8 @@ class _Driven:
     side: str = "merge"
     handover_since_s: float | None = None
     """Start of the hand-over phase (module docstring), ``None`` before."""
+    standing_since_s: float | None = None
+    """Since when a merging vehicle stands in the merge lane (``HandBack.stall_s``)."""
 
 
 def _listener_base():
@@ -529,6 +543,13 @@ class CEIPlugin:
         length = self._params[(d.area, d.role)].vehicle.length_m
         if s[1] + length / 2 >= frame.road_length_m - rule.end_margin_m:
             return "end_of_road"
+        if d.role == "merge" and d.side == "merge" and s[3] < rule.stall_speed_mps:
+            if d.standing_since_s is None:
+                d.standing_since_s = self.time_s
+            elif self.time_s - d.standing_since_s >= rule.stall_s:
+                return "stalled"
+        else:
+            d.standing_since_s = None
         if d.role == "through" and s[1] <= frame.merge_lane_length_m:
             return ""
         if d.handover_since_s is None and (abs(s[0]) > rule.lateral_tol_m

@@ -23,6 +23,13 @@ class HandBack:
     """Longest hand-over phase (speed matched to SUMO's choice) before handing back anyway, s."""
     end_margin_m: float = 10.0
     """Hand back unconditionally when the front is this close to the end of the through road, m."""
+    stall_speed_mps: float = 0.5
+    """A merging vehicle still in the merge lane below this speed is standing, m/s."""
+    stall_s: float = 5.0
+    """Hand a merging vehicle back (``reason = "stalled"``) once it has stood this long in the
+    merge lane: the model can stop before a short acceleration lane's end and not start again
+    (a local optimum of its plan); SUMO's lane-change model then finishes the merge instead of
+    the vehicle blocking the ramp until SUMO teleports it, s."""
 
 
 @dataclass

@@ -100,8 +100,9 @@ def run_loop(net: Path, routes: Path, end_s: float, seed: int = 1, **plugin_kw):
                     facts["cei_departed"].add(vid)
         facts["cpu_s"] = time.process_time() - t0
         facts["sim_s"] = traci.simulation.getTime()
-        facts["on_ramp_at_end"] = {v for v in traci.vehicle.getIDList() if v in facts["cei_departed"]
-                                   and v not in cei.records}
+        ramps = {e for a in cei.areas for e in a.ramp_edges} - {a.merge_edge_id for a in cei.areas}
+        facts["upstream_at_end"] = {v for v in traci.vehicle.getIDList() if v in facts["cei_departed"]
+                                    and traci.vehicle.getRoadID(v) in ramps and v not in cei.records}
         cei.detach()
     finally:
         traci.close()
