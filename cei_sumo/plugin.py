@@ -212,7 +212,8 @@ class CEIPlugin:
         """Every take-over, in order: a vehicle passing several merge areas has one per area."""
         self._watch: set[str] = set()
         self._armed: dict[str, dict] = {}
-        self._arm_edges: frozenset[str] = frozenset()
+        self._arm_areas: dict[str, list[int]] = {}
+        """Edge id -> the areas whose merge lane it is (or leads onto)."""
         self._merge_edges: dict[str, int] = {}
         self._perceived: list[frozenset[str]] = []
         self._done: set[tuple[str, int]] = set()
@@ -237,7 +238,10 @@ class CEIPlugin:
         self.frame = self.areas[0]
         self.api = conn
         self.bridge = SumoBridge.attach(conn, self.frame)
-        self._arm_edges = frozenset(e for a in self.areas for e in a.ramp_edges)
+        self._arm_areas = {}
+        for i, a in enumerate(self.areas):
+            for e in a.ramp_edges:
+                self._arm_areas.setdefault(e, []).append(i)
         self._merge_edges = {a.merge_edge_id: i for i, a in enumerate(self.areas)}
         self._perceived = [frozenset(a.perceived_edges) for a in self.areas]
         from .model.planner import Planner
@@ -304,14 +308,16 @@ class CEIPlugin:
     # -- selection ---------------------------------------------------------------------------
 
     def _arm(self, roads: dict[str, tuple[str, int]]) -> None:
-        """Lane-change mode 0 for watched vehicles on a ramp or in a merge lane (docstring);
-        restored for armed vehicles that left those edges without being taken over."""
+        """Lane-change mode 0 for watched vehicles on a ramp or in a merge lane of an area they
+        have not been taken over in yet (module docstring); restored for armed vehicles that
+        left those edges without being taken over."""
         veh = self.api.vehicle
         for vid in sorted(self._watch):
             if vid in self.driven or vid not in roads:
                 continue
             road, lane = roads[vid]
-            on = road in self._arm_edges and (road not in self._merge_edges or lane == 0)
+            on = any((vid, i) not in self._done for i in self._arm_areas.get(road, ())) and (
+                road not in self._merge_edges or lane == 0)
             if on and vid not in self._armed:
                 self._armed[vid] = {"lane_change_mode": veh.getLaneChangeMode(vid)}
                 veh.setLaneChangeMode(vid, 0)
