@@ -153,3 +153,45 @@ def test_traci_close_detaches_a_listening_plugin(tmp_path):
     conn.close()  # removes the listener: its cleanUp detaches the plugin while SUMO still runs
     assert cei.api is None and not cei.driven
     assert cei.records["m"].hand_back_reason == "detach"
+
+
+def test_plugin_finds_a_packaged_network_by_name_from_any_folder(tmp_path, monkeypatch):
+    traci = start(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    try:
+        cei = CEIPlugin(ids=["m"], net_file="onramp").attach(traci)
+        assert Path(cei.frame.net_file) == ONRAMP.resolve() and len(cei.areas) == 1
+        cei.detach()
+    finally:
+        traci.close()
+
+
+def test_a_vehicle_handed_back_while_another_perceives_it(tmp_path):
+    """Regression (issue 13): a CEI vehicle handed back in a step stayed in the step's picture as a
+    4-element model state, and the next CEI driver perceiving it crashed with ``IndexError: index 4
+    is out of bounds``. Now it is perceived as SUMO reports it, with its acceleration."""
+    import libsumo as traci
+
+    routes = tmp_path / "two.rou.xml"
+    cars = [(0.0, '<vehicle id="t0" type="car" route="main" depart="0" departSpeed="27"/>')]
+    ceis = [(t, f'<vehicle id="c{i}" type="cei" route="onramp" depart="{t}" departSpeed="20" departPos="150"/>')
+            for i, t in enumerate((1.0, 3.0, 5.0))]
+    routes.write_text(ROUTES.format(vehicles="\n".join(x for _, x in sorted(cars + ceis, key=lambda v: v[0]))))
+    traci.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(routes), "--step-length", "0.02",
+                 "--collision.action", "warn", "--no-step-log", "true", "--no-warnings", "true"])
+    try:
+        cei = CEIPlugin(vtypes=["cei"]).attach(traci, listen=True)
+        overlap = []
+        while traci.simulation.getTime() < 40.0 and (len(cei.records) < 3 or cei.driven):
+            before = set(cei.driven)
+            traci.simulationStep()
+            handed = before - set(cei.driven)
+            if handed and cei.driven:
+                overlap.append((handed, set(cei.driven)))
+        assert len(cei.records) == 3
+        assert overlap, "no step where one CEI vehicle was handed back while another was driven"
+        for rec in cei.records.values():
+            assert rec.hand_back_reason == "merged" and not rec.collision_with and rec.aborts == 0, rec
+        cei.detach()
+    finally:
+        traci.close()
