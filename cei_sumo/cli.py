@@ -107,7 +107,20 @@ def _net_build(args: argparse.Namespace) -> int:
 
 def _traffic(args: argparse.Namespace) -> int:
     from .resources import scenario_path
-    from .traffic import describe, load_traffic, run_traffic
+    from .traffic import describe, load_traffic, run_sumocfg, run_traffic
+
+    if (args.scenario is None) == (args.sumocfg is None):
+        raise InputError("traffic: expected a traffic scenario file or --sumocfg FILE (one of them)")
+    if args.sumocfg is not None:
+        if args.cei_vtype is None:
+            raise InputError("--cei-vtype: required with --sumocfg (the vType whose vehicles CEI merging drives)")
+        summary = run_sumocfg(args.sumocfg, args.cei_vtype, args.out, cei_share=args.cei_share, seed=args.seed,
+                              gui=args.gui, use_cei=not args.no_cei)
+        print(describe(summary))
+        print(f"wrote {Path(args.out) / 'summary.json'} and {Path(args.out) / 'merges.parquet'}")
+        return 0
+    if args.cei_vtype is not None or args.cei_share != 1.0:
+        raise InputError("--cei-vtype/--cei-share: only with --sumocfg (a traffic scenario sets its own CEI vehicles)")
 
     args.scenario = str(scenario_path(args.scenario))
     if not Path(args.scenario).is_file():
@@ -192,7 +205,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=_batch)
 
     tr = sub.add_parser("traffic", help="background traffic with CEI-driven merging vehicles (flow metrics)")
-    tr.add_argument("scenario", help="traffic scenario TOML file (e.g. scenarios/traffic.toml)")
+    tr.add_argument("scenario", nargs="?", default=None,
+                    help="traffic scenario TOML file or packaged name (e.g. traffic); or give --sumocfg")
+    tr.add_argument("--sumocfg", default=None, metavar="FILE",
+                    help="your own SUMO configuration, run as it is (network, routes, additional files)")
+    tr.add_argument("--cei-vtype", default=None, metavar="T", help="with --sumocfg: CEI merging drives vType T")
+    tr.add_argument("--cei-share", type=float, default=1.0, metavar="F",
+                    help="with --sumocfg: drive a seeded share F in [0, 1] of the vType's vehicles (default 1)")
+    tr.add_argument("--seed", type=int, default=0, help="with --sumocfg: SUMO's and the drivers' seed (default 0)")
     tr.add_argument("--out", default="results/traffic", help="output folder (default results/traffic)")
     tr.add_argument("--no-cei", action="store_true", help="leave the cei vehicles to SUMO's lane-change model")
     tr.add_argument("--gui", action="store_true", help="watch in sumo-gui (through TraCI)")

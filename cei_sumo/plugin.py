@@ -99,7 +99,7 @@ from .model.geometry import vehicles_collide
 from .model.multi import DEFAULT_MAX_OTHERS, MultiCEIDriver, OtherVehicle
 from .model.vehicle import step as vehicle_step
 from .params import DESIRED_SPEED_MPS, DriverParams, override
-from .records import HandBack, MergeRecord
+from .records import TTC_WINDOW_S, HandBack, MergeRecord
 from .resources import network_path
 from .sumo.bridge import SumoBridge, net_heading_rad, pose_to_net, poses_to_merge
 from .sumo.network import MergeFrame, read_merge_areas
@@ -174,6 +174,7 @@ def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: 
 class CEIPlugin:
     """CEI control of chosen vehicles in a running simulation; see the module docstring.
 
+    ``share``: the fraction of the ``vtypes`` vehicles driven (a seeded draw per vehicle id).
     ``net_file``: a packaged network name (``onramp``, ``merge``) or a ``.net.xml`` path; default
     the running simulation's. ``merge_params`` / ``through_params`` override fields of the
     merging / through-lane drivers' :class:`~.params.DriverParams` (nested dicts, as in scenario
@@ -185,8 +186,12 @@ class CEIPlugin:
                  merge_params: dict | None = None, through_params: dict | None = None,
                  max_others: int = DEFAULT_MAX_OTHERS, seed: int = 0, take_over_y_m: float = 0.0,
                  hand_back: HandBack = HandBack(), perception_range_m: float = 120.0,
-                 highlight: tuple | None = None, desired_speed_mps: float = DESIRED_SPEED_MPS):
+                 highlight: tuple | None = None, desired_speed_mps: float = DESIRED_SPEED_MPS,
+                 share: float = 1.0):
         self.ids = set(ids)
+        self.share = float(share)
+        if not 0.0 <= self.share <= 1.0:
+            raise ValueError(f"CEIPlugin: share: expected a value in [0, 1], got {share!r}")
         self.vtypes = set(vtypes)
         if not self.ids and not self.vtypes:
             raise ValueError("CEIPlugin: expected vehicle ids and/or vTypes to drive, got neither")
@@ -211,6 +216,8 @@ class CEIPlugin:
         self.merge_records: list[MergeRecord] = []
         """Every take-over, in order: a vehicle passing several merge areas has one per area."""
         self._watch: set[str] = set()
+        self.selected: set[str] = set()
+        """Every vehicle chosen for CEI driving so far (departed, of ``ids`` or ``vtypes`` at ``share``)."""
         self._armed: dict[str, dict] = {}
         self._arm_areas: dict[str, list[int]] = {}
         """Edge id -> the areas whose merge lane it is (or leads onto)."""
@@ -218,6 +225,7 @@ class CEIPlugin:
         self._perceived: list[frozenset[str]] = []
         self._done: set[tuple[str, int]] = set()
         self._pending_jump: dict[str, tuple] = {}
+        self._ttc_watch: dict[str, tuple] = {}
         self._seen_merging: set[tuple[int, str]] = set()
         self._params: dict[tuple[int, str], DriverParams] = {}
         self._listener = None
@@ -325,11 +333,20 @@ class CEIPlugin:
                 veh.setLaneChangeMode(vid, self._armed.pop(vid)["lane_change_mode"])
 
     def _selected(self, vid: str) -> bool:
-        return vid in self.ids or (bool(self.vtypes) and self.api.vehicle.getTypeID(vid) in self.vtypes)
+        """Named in ``ids``, or of a vType in ``vtypes`` and drawn at ``share`` (a seeded draw per
+        vehicle id, :func:`cei_sumo.sumocfg.chosen`)."""
+        if vid in self.ids:
+            return True
+        if not self.vtypes or self.api.vehicle.getTypeID(vid) not in self.vtypes:
+            return False
+        from .sumocfg import chosen
+
+        return chosen(vid, self.share, self.seed)
 
     def _consider(self, vid: str) -> None:
         if self._selected(vid):
             self._watch.add(vid)
+            self.selected.add(vid)
 
     # -- the step ----------------------------------------------------------------------------
 
@@ -365,6 +382,7 @@ class CEIPlugin:
                     self._take_over(vid, i, states[i][vid])
                     break
         if not self.driven:
+            self._watch_ttc(states)
             return
         for vid in list(self.driven):
             reason = self._hand_back_reason(self.driven[vid])
@@ -374,6 +392,7 @@ class CEIPlugin:
             for vid in self.driven:
                 states[i].pop(vid, None)
         self._add_driven(states, roads)
+        self._watch_ttc(states)
         for d in self.driven.values():
             self._decide(d, states[d.area])
         for d in self.driven.values():
@@ -507,6 +526,7 @@ class CEIPlugin:
             return
         rec, y0, length = d.record, d.state[1], self._params[(d.area, d.role)].vehicle.length_m
         rec.crossing_t_s, rec.crossing_y_m = self.time_s, float(y0)
+        self._ttc_watch[d.vehicle_id] = (rec, d.area, self.time_s + TTC_WINDOW_S)
         band = [(vid, s) for vid, s in states.items() if vid != d.vehicle_id and -half < s[0] < half]
         ahead = [(s[1] - y0, vid) for vid, s in band if s[1] > y0]
         behind = [(y0 - s[1], vid) for vid, s in band if s[1] <= y0]
@@ -604,6 +624,29 @@ class CEIPlugin:
         d.record.hand_back_reason = "left"
         d.record.hand_back_t_s = self.time_s
         d.record.driver = d.driver.summary()
+
+    def _watch_ttc(self, states: list[dict]) -> None:
+        """Minimum time to collision after a crossing (``MergeRecord.ttc_min_after_crossing_s``):
+        to the nearest vehicle ahead and behind in the same lane, bumper to bumper, closing in."""
+        for vid, (rec, area, until) in list(self._ttc_watch.items()):
+            pic = states[area]
+            if self.time_s > until or vid not in pic:
+                del self._ttc_watch[vid]
+                continue
+            own = pic[vid]
+            half = self.areas[area].lane_width_m / 2
+            same = [s for k, s in pic.items() if k != vid and abs(s[0] - own[0]) < half]
+            for other in (min((s for s in same if s[1] > own[1]), key=lambda s: s[1], default=None),
+                          max((s for s in same if s[1] <= own[1]), key=lambda s: s[1], default=None)):
+                if other is None:
+                    continue
+                ahead, behind = (other, own) if other[1] > own[1] else (own, other)
+                gap = ahead[1] - behind[1] - 0.5 * (ahead[5] + behind[5])
+                closing = behind[3] - ahead[3]
+                if closing > 0.0:
+                    ttc = max(gap, 0.0) / closing
+                    if not ttc >= rec.ttc_min_after_crossing_s:  # nan or larger
+                        rec.ttc_min_after_crossing_s = float(ttc)
 
     def _measure_jumps(self, states: list[dict]) -> None:
         for vid, (s0, t0, area, rec) in list(self._pending_jump.items()):

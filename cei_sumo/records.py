@@ -6,6 +6,20 @@ import math
 from dataclasses import dataclass, field
 
 
+TTC_WINDOW_S = 3.0
+"""How long after the lane crossing the time to collision is watched, s."""
+NEAR_MISS_GAP_M = 5.0
+"""A merge is a near miss when a bumper-to-bumper gap at the crossing is below this, m ..."""
+NEAR_MISS_TTC_S = 1.5
+"""... or the time to collision within ``TTC_WINDOW_S`` after it falls below this, s."""
+
+
+def is_near_miss(leader_gap_m: float, follower_gap_m: float, ttc_min_s: float) -> bool:
+    """Whether a merge came close: a gap at the crossing below ``NEAR_MISS_GAP_M`` or a time to
+    collision after it below ``NEAR_MISS_TTC_S`` (nan values do not count)."""
+    return bool(leader_gap_m < NEAR_MISS_GAP_M or follower_gap_m < NEAR_MISS_GAP_M or ttc_min_s < NEAR_MISS_TTC_S)
+
+
 @dataclass(frozen=True)
 class HandBack:
     """When a driven vehicle goes back to SUMO's models (module docstring)."""
@@ -53,6 +67,10 @@ class MergeRecord:
     """Bumper-to-bumper gap to the through-lane follower at the crossing (nan: none)."""
     follower_id: str = ""
     leader_id: str = ""
+    ttc_min_after_crossing_s: float = math.nan
+    """Smallest time to collision with the vehicle ahead or behind in the through lane (the same
+    lane, closing in) over ``TTC_WINDOW_S`` after the crossing, whoever drives by then (nan: never
+    closing), s."""
     aborts: int = 0
     """Crossings back into the merge lane."""
     collision_with: str = ""

@@ -1,6 +1,8 @@
 """Background traffic: SUMO-driven through and ramp flows with CEI-driven merging vehicles.
 
-``cei-sumo traffic scenarios/traffic.toml --out results/traffic [--no-cei] [--gui]``
+``cei-sumo traffic scenarios/traffic.toml --out results/traffic [--no-cei] [--gui]``, or a user's
+own SUMO scenario as it is: ``cei-sumo traffic --sumocfg FILE --cei-vtype T [--cei-share F]
+[--seed N] --out DIR`` (:func:`run_sumocfg`, :mod:`.sumocfg`).
 
 A traffic scenario (TOML; every key optional, defaults below) says::
 
@@ -23,6 +25,10 @@ are left to SUMO's ``lane_change_model``, so the two runs compare CEI merging wi
 the traffic level. Everything is deterministic for a seed (evenly spaced departures, SUMO's
 ``--seed``, the plugin's seeded drivers).
 
+Near misses: per merge ``leader_gap_m`` / ``follower_gap_m`` (bumper to bumper at the crossing)
+and ``ttc_min_after_crossing_s`` (3 s after it); in the summary their minima and ``near_misses``
+(:func:`cei_sumo.records.is_near_miss`: a gap below 5 m or a TTC below 1.5 s).
+
 The summary (``summary.json``) holds per merge the plugin's :class:`~cei_sumo.plugin.MergeRecord`
 (``merges.parquet``, one row per CEI vehicle) and the flow over the merge area, the merge edge
 from ``y = 0`` to the end of the merge lane (``l_ml`` m), for vehicles entering it after the
@@ -32,7 +38,9 @@ warm-up and leaving it before the end:
 - ``mean_speed_mps``: space-mean speed, ``n l_ml / sum(travel times)``;
 - ``mean_delay_s``: mean travel time minus ``l_ml / v_ref``, ``v_ref`` = the desired speed
   (27.8 m/s): the time lost against crossing the merge area at 100 km/h;
-- the same per class (``through_`` / ``ramp_``), SUMO's collisions and teleports, and the
+- the same per class, by where a vehicle enters the merge edge (``ramp_``: in the merge lane,
+  ``through_``: in any other lane; not by its id), and with ``--sumocfg`` per merge area
+  (``areas``); SUMO's collisions and teleports, and the
   run's speed: ``steps_per_s``, ``real_time_factor`` (planner build time excluded, reported
   as ``planner_build_s``).
 """
@@ -53,6 +61,7 @@ import pandas as pd
 from .params import DESIRED_SPEED_MPS, STEP_S
 from .sumo import baseline
 from .sumo.bridge import sumo_binary
+from .records import is_near_miss
 from .resources import network_path
 from .sumo.network import read_merge_network
 
@@ -159,17 +168,20 @@ def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
 
 @dataclass
 class FlowCounter:
-    """Entry and exit times of vehicles on the merge edge (the merge area)."""
+    """Entry and exit times of vehicles on the merge edge (the merge area), and where each
+    entered: ``ramp`` (in the merge lane, SUMO lane index 0) or ``through`` (any other lane)."""
 
     edge_id: str
     entered: dict = field(default_factory=dict)
     left: dict = field(default_factory=dict)
+    entry: dict = field(default_factory=dict)
     _present: set = field(default_factory=set)
 
     def update(self, api, t: float) -> None:
         now = set(api.edge.getLastStepVehicleIDs(self.edge_id))
         for vid in now - self._present:
             self.entered.setdefault(vid, t)
+            self.entry.setdefault(vid, "ramp" if api.vehicle.getLaneIndex(vid) == 0 else "through")
         for vid in self._present - now:
             self.left.setdefault(vid, t)
         self._present = now
@@ -178,8 +190,8 @@ class FlowCounter:
         out = {}
         done = {v: (self.entered[v], self.left[v]) for v in self.left if v in self.entered and self.entered[v] >= warmup_s}
         span_h = (end_s - warmup_s) / 3600.0
-        for cls, pred in (("", lambda v: True), ("through_", lambda v: v.startswith("through")),
-                          ("ramp_", lambda v: v.startswith("ramp"))):
+        for cls, pred in (("", lambda v: True), ("through_", lambda v: self.entry.get(v) == "through"),
+                          ("ramp_", lambda v: self.entry.get(v) == "ramp")):
             tt = np.array([b - a for v, (a, b) in done.items() if pred(v)])
             out[f"{cls}vehicles"] = int(tt.size)
             out[f"{cls}throughput_veh_per_h"] = float(sum(1 for v in self.left if pred(v) and self.left[v] >= warmup_s) / span_h)
@@ -256,15 +268,106 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         "merge_area_length_m": frame.merge_lane_length_m,
     }
     summary.update(counter.metrics(frame.merge_lane_length_m, config.warmup_s, config.duration_s, DESIRED_SPEED_MPS))
+    merges = _merge_summary(summary, plugin)
+    if out is not None:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        merges.to_parquet(out / "merges.parquet", index=False)
+    return summary | {"merge_rows": merges}
+
+
+def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
+    """The plugin's merges as a table; their counts and extremes added to ``summary``."""
     merges = pd.DataFrame(plugin.summary_rows() if plugin is not None else [])
     if plugin is not None and len(merges):
         summary["merges"] = int(len(merges))
         summary["merges_handed_back"] = int((merges["hand_back_reason"] == "merged").sum())
+        summary["merges_stalled"] = int((merges["hand_back_reason"] == "stalled").sum())
         summary["merge_collisions"] = int((merges["collision_with"] != "").sum())
+        crossed = merges[merges["role"] == "merge"]
+        summary["min_leader_gap_at_crossing_m"] = float(crossed["leader_gap_m"].min()) if len(crossed) else math.nan
+        summary["min_follower_gap_at_crossing_m"] = float(crossed["follower_gap_m"].min()) if len(crossed) else math.nan
+        summary["min_ttc_after_crossing_s"] = float(crossed["ttc_min_after_crossing_s"].min()) if len(crossed) else math.nan
+        summary["near_misses"] = int(sum(is_near_miss(a, b, c) for a, b, c in zip(
+            crossed["leader_gap_m"], crossed["follower_gap_m"], crossed["ttc_min_after_crossing_s"])))
         summary["max_jump_position_m"] = float(merges["jump_position_m"].abs().max())
         summary["max_jump_speed_mps"] = float(merges["jump_speed_mps"].abs().max())
         summary["solver_time_median_s"] = float(np.nanmedian(merges["solver_time_median_s"]))
         summary["solver_time_max_s"] = float(np.nanmax(merges["solver_time_max_s"]))
+    return merges
+
+
+def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None = None, cei_share: float = 1.0,
+                seed: int = 0, gui: bool = False, use_cei: bool = True) -> dict:
+    """Run a user's ``.sumocfg`` as it is, CEI merging driving vType ``cei_vtype`` (or a seeded
+    ``cei_share`` of its vehicles) in every merge area (:mod:`.sumocfg`); returns (and with
+    ``out_dir`` writes) the same ``summary.json`` / ``merges.parquet`` as :func:`run_traffic`, the
+    flow metrics of the first area under today's names and every area's under ``areas``."""
+    from .plugin import CEIPlugin
+    from .sumo.bridge import SumoBridge
+    from .sumo.network import read_merge_areas
+    from .sumocfg import check_request, read_sumocfg
+
+    cfg = read_sumocfg(sumocfg)
+    check_request(cfg, cei_vtype, cei_share)
+    areas = read_merge_areas(cfg.net_file)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    bridge = SumoBridge(areas[0], gui=gui, step_s=STEP_S, seed=seed % 2**31, config_file=str(cfg.path),
+                        extra_args=["--collision.mingap-factor", "0"])
+    bridge.start()
+    api = bridge.api
+    plugin, build_s, pairs, departed, steps = None, 0.0, {}, 0, 0
+    counters = [FlowCounter(a.merge_edge_id) for a in areas]
+    try:
+        if use_cei:
+            t0 = time.perf_counter()
+            plugin = CEIPlugin(vtypes=[cei_vtype], share=cei_share, seed=seed).attach(api, listen=True)
+            build_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        while api.simulation.getMinExpectedNumber() > 0 and (cfg.end_s is None or api.simulation.getTime() < cfg.end_s):
+            api.simulationStep()
+            steps += 1
+            t = api.simulation.getTime()
+            for c in counters:
+                c.update(api, t)
+            for c in api.simulation.getCollisions():
+                pairs.setdefault((c.collider, c.victim), round(t, 2))
+            departed += api.simulation.getDepartedNumber()
+        wall = time.perf_counter() - t0
+        sim_s = steps * STEP_S
+        teleports = api.simulation.getStartingTeleportNumber()
+        if plugin is not None:
+            plugin.detach()
+    finally:
+        bridge.close()
+    summary = {
+        "config": {"sumocfg": str(cfg.path), "cei_vtype": cei_vtype, "cei_share": cei_share, "seed": seed},
+        "cei": bool(plugin is not None),
+        "cei_vehicles": len(plugin.selected) if plugin is not None else 0,
+        "vehicles_inserted": int(departed),
+        "vehicles_in_merge_area": len(counters[0].entered),
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps / wall if wall > 0 else math.nan,
+        "real_time_factor": sim_s / wall if wall > 0 else math.nan,
+        "planner_build_s": build_s,
+        "sumo_collisions": len(pairs),
+        "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in pairs.items()],
+        "teleports": int(teleports),
+        "merge_area_length_m": areas[0].merge_lane_length_m,
+    }
+    end_s = cfg.begin_s + sim_s
+    warmup_s = cfg.begin_s
+    summary.update(counters[0].metrics(areas[0].merge_lane_length_m, warmup_s, end_s, DESIRED_SPEED_MPS))
+    summary["areas"] = [{"merge_edge_id": a.merge_edge_id, "merge_area_length_m": a.merge_lane_length_m,
+                         **c.metrics(a.merge_lane_length_m, warmup_s, end_s, DESIRED_SPEED_MPS)}
+                        for a, c in zip(areas, counters)]
+    merges = _merge_summary(summary, plugin)
+    if plugin is not None:
+        merged = {r.vehicle_id for r in plugin.merge_records if r.role == "merge"
+                  and (r.crossing_y_m == r.crossing_y_m or r.hand_back_reason == "stalled")}
+        summary["cei_merged"] = len(merged)
     if out is not None:
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
         merges.to_parquet(out / "merges.parquet", index=False)
@@ -273,7 +376,7 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
 
 def describe(summary: dict) -> str:
     s = summary
-    head = (f"{'CEI' if s['cei'] else s['config']['lane_change_model']} merging, {s['vehicles_inserted']} vehicles "
+    head = (f"{'CEI' if s['cei'] else s['config'].get('lane_change_model', 'SUMO')} merging, {s['vehicles_inserted']} vehicles "
             f"({s['cei_vehicles']} of vType cei): ")
     flow = (f"throughput {s['throughput_veh_per_h']:.0f} veh/h, mean speed {s['mean_speed_mps']:.1f} m/s, "
             f"delay {s['mean_delay_s']:.2f} s (ramp {s['ramp_mean_delay_s']:.2f} s) in the merge area; ")

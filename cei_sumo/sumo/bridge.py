@@ -137,6 +137,7 @@ class SumoBridge:
         seed: int = 0,
         extra_args: Sequence[str] = (),
         route_files: Sequence[str] = (),
+        config_file: str | None = None,
     ):
         if gui:
             backend = "traci"
@@ -149,6 +150,9 @@ class SumoBridge:
         self.seed = seed
         self.extra_args = tuple(extra_args)
         self.route_files = tuple(route_files)
+        self.config_file = config_file
+        """A user's ``.sumocfg``: started as it is (``-c``), with only the step length, collision
+        handling and seed of this bridge added (command-line options override the file's)."""
         self.api = None
         self._label: str | None = None
         self.controlled: dict[str, VehicleParams] = {}
@@ -158,6 +162,13 @@ class SumoBridge:
 
     def command(self) -> list[str]:
         """The SUMO command line this bridge starts."""
+        if self.config_file is not None:
+            cmd = [sumo_binary(self.gui), "-c", str(self.config_file), "--step-length", repr(self.step_s),
+                   "--collision.action", "warn", "--collision.check-junctions", "true", "--seed", str(self.seed),
+                   "--no-step-log", "true", "--duration-log.disable", "true"]
+            if self.gui:
+                cmd += ["--start", "--quit-on-end"]
+            return cmd + list(self.extra_args)
         cmd = [
             sumo_binary(self.gui),
             "--net-file", str(self.frame.net_file),

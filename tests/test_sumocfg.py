@@ -1,0 +1,96 @@
+"""``cei-sumo traffic --sumocfg``: a user's own SUMO configuration with CEI merging (real SUMO)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from cei_sumo.cli import main
+from cei_sumo.sumocfg import chosen, read_sumocfg, vtype_users
+
+from motorways import build_motorway
+
+ROUTES = """<routes>
+  <vType id="car" length="4.4" width="1.8" sigma="0.5"/>
+  <vType id="merger" length="4.4" width="1.8" accel="1.5" decel="6" speedFactor="1" maxSpeed="27.8"/>
+  <vTypeDistribution id="mix"><vType id="van" length="6"/><vType id="small" length="4"/></vTypeDistribution>
+  <flow id="main" type="car" from="up" to="s1" begin="0" end="{end}" probability="0.3" departLane="random"
+        departSpeed="max"/>
+  <flow id="onramp" type="merger" from="ramp1" to="s1" begin="0" end="{end}" probability="0.1" departSpeed="max"/>
+  <trip id="x" type="mix" depart="1" from="up" to="s1"/>
+</routes>
+"""
+CFG = """<configuration>
+  <input><net-file value="m.net.xml"/><route-files value="r.rou.xml"/></input>
+  <time><begin value="0"/><end value="{end}"/></time>
+</configuration>
+"""
+
+
+def user_scenario(folder: Path, end_s: float = 60.0) -> Path:
+    build_motorway(folder, lanes=2)
+    (folder / "r.rou.xml").write_text(ROUTES.format(end=end_s - 10))
+    (folder / "u.sumocfg").write_text(CFG.format(end=end_s))
+    return folder / "u.sumocfg"
+
+
+def test_config_files_and_vtype_users(tmp_path: Path) -> None:
+    cfg = read_sumocfg(user_scenario(tmp_path))
+    assert cfg.net_file == (tmp_path / "m.net.xml").resolve() and cfg.end_s == 60.0
+    users = vtype_users(cfg.route_files)
+    assert users["merger"] == 1 and users["car"] == 1
+    assert users["van"] == 1 and users["small"] == 1  # through the vTypeDistribution
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--sumocfg", "nope.sumocfg", "--cei-vtype", "merger"], "--sumocfg: no such file: nope.sumocfg"),
+    (["--sumocfg", "{cfg}", "--cei-vtype", "bus"], "--cei-vtype: no vehicle, flow, trip or vTypeDistribution uses "
+                                                   "vType 'bus'"),
+    (["--sumocfg", "{cfg}", "--cei-vtype", "merger", "--cei-share", "1.5"], "--cei-share: expected a share in [0, 1]"),
+    (["--sumocfg", "{cfg}", "--cei-vtype", "merger", "--cei-share", "-0.1"], "--cei-share: expected a share in [0, 1]"),
+    (["--sumocfg", "{cfg}"], "--cei-vtype: required with --sumocfg"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys, args, message) -> None:
+    cfg = user_scenario(tmp_path)
+    out = tmp_path / "out"
+    code = main(["traffic", *[a.format(cfg=cfg) for a in args], "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and message in err and "\n" not in err, err
+    assert not out.exists()  # nothing written
+
+
+def test_a_missing_route_file_names_the_field(tmp_path: Path, capsys) -> None:
+    cfg = user_scenario(tmp_path)
+    (tmp_path / "r.rou.xml").unlink()
+    assert main(["traffic", "--sumocfg", str(cfg), "--cei-vtype", "merger", "--out", str(tmp_path / "o")]) == 2
+    assert "route-files: no such file" in capsys.readouterr().err
+
+
+def test_the_share_is_a_seeded_nested_draw_per_vehicle() -> None:
+    ids = [f"flow.{i}" for i in range(4000)]
+    quarter = {v for v in ids if chosen(v, 0.25, 7)}
+    half = {v for v in ids if chosen(v, 0.5, 7)}
+    assert quarter <= half and abs(len(quarter) / 4000 - 0.25) < 0.03 and abs(len(half) / 4000 - 0.5) < 0.03
+    assert quarter == {v for v in ids if chosen(v, 0.25, 7)}  # deterministic
+    assert quarter != {v for v in ids if chosen(v, 0.25, 8)}  # seeded
+    assert all(chosen(v, 1.0, 0) for v in ids[:10]) and not any(chosen(v, 0.0, 0) for v in ids[:10])
+
+
+@pytest.mark.sumo
+def test_users_scenario_runs_with_every_ramp_vehicle_cei(tmp_path: Path) -> None:
+    cfg = user_scenario(tmp_path / "user", end_s=70.0)
+    out = tmp_path / "out"
+    assert main(["traffic", "--sumocfg", str(cfg), "--cei-vtype", "merger", "--seed", "3", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    merges = pd.read_parquet(out / "merges.parquet")
+    assert s["cei"] and s["cei_vehicles"] >= 3 and s["teleports"] == 0 and s["sumo_collisions"] == 0
+    assert s["merge_collisions"] == 0 and (merges["collision_with"] == "").all()
+    merged = merges[merges["role"] == "merge"]
+    assert len(merged) >= 3 and (merged["crossing_y_m"] < merged["take_over_y_m"] + 94.0).all()
+    assert s["ramp_vehicles"] >= 1 and s["through_vehicles"] >= 5  # classified by the lane they enter in
+    assert [a["merge_edge_id"] for a in s["areas"]] == ["s1-AddedOnRampEdge"]
+    assert "ttc_min_after_crossing_s" in merges and "near_misses" in s
+    assert s["real_time_factor"] > 0
