@@ -15,6 +15,8 @@ A traffic scenario (TOML; every key optional, defaults below) says::
     through_veh_per_h = 1800  # on the through road, evenly spaced
     ramp_veh_per_h = 600      # on the ramp, evenly spaced
     cei_every = 10            # every n-th ramp vehicle has vType "cei" (0: none)
+    cei_share = 0.5           # or: a seeded share of the ramp vehicles (instead of cei_every)
+    arrivals = "even"         # or "poisson": seeded exponential headways (same for every share)
     [vtype]                   # SUMO vType attributes of all vehicles (cei ones keep 4.4 x 1.8 m)
     sigma = 0.5
     [cei]                     # CEIPlugin options: max_others, take_over_y_m, perception_range_m
@@ -84,6 +86,12 @@ class TrafficConfig:
     through_veh_per_h: float = 1800.0
     ramp_veh_per_h: float = 600.0
     cei_every: int = 10
+    cei_share: float | None = None
+    """A seeded share of the ramp vehicles is CEI (:func:`cei_sumo.sumocfg.chosen` on the id), instead
+    of every ``cei_every``-th; nested across shares for one seed."""
+    arrivals: str = "even"
+    """``even`` (evenly spaced) or ``poisson`` (exponential headways drawn from the seed; the same
+    arrivals whatever the CEI share: common random numbers)."""
     vtype: tuple = (("sigma", 0.5),)
     cei: tuple = ()
     through_route: tuple = ("up", "acc", "down")
@@ -97,6 +105,9 @@ class TrafficConfig:
             ("through_veh_per_h", self.through_veh_per_h >= 0, "a flow >= 0 veh/h"),
             ("ramp_veh_per_h", self.ramp_veh_per_h >= 0, "a flow >= 0 veh/h"),
             ("cei_every", isinstance(self.cei_every, int) and self.cei_every >= 0, "an integer >= 0"),
+            ("cei_share", self.cei_share is None or (isinstance(self.cei_share, (int, float))
+                                                     and 0.0 <= self.cei_share <= 1.0), "a share in [0, 1]"),
+            ("arrivals", self.arrivals in ("even", "poisson"), "'even' or 'poisson'"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -119,7 +130,9 @@ def load_traffic(path: str | Path) -> TrafficConfig:
     if "network" in data:
         kw["network"] = str(network_path(data["network"], path.parent))  # a packaged name or a path
     flows = data.get("flows", {})
-    for k in ("through_veh_per_h", "ramp_veh_per_h", "cei_every"):
+    if "cei_every" in flows and "cei_share" in flows:
+        raise ValueError(f"{path}: flows: give cei_every or cei_share, not both")
+    for k in ("through_veh_per_h", "ramp_veh_per_h", "cei_every", "cei_share", "arrivals"):
         if k in flows:
             kw[k] = flows[k]
     if "routes" in data:
@@ -132,10 +145,18 @@ def load_traffic(path: str | Path) -> TrafficConfig:
     return config
 
 
-def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float) -> np.ndarray:
+def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float, arrivals: str = "even",
+                seed: int = 0, stream: int = 0) -> np.ndarray:
+    """Departure times, s: evenly spaced from ``offset_s``, or Poisson (exponential headways of
+    mean ``3600 / rate`` from the generator ``(seed, stream)``, rounded to 0.01 s)."""
     if rate_veh_per_h <= 0:
         return np.zeros(0)
-    return np.arange(offset_s, duration_s, 3600.0 / rate_veh_per_h)
+    if arrivals == "even":
+        return np.arange(offset_s, duration_s, 3600.0 / rate_veh_per_h)
+    rng = np.random.default_rng([int(seed) % 2**32, stream])
+    mean = 3600.0 / rate_veh_per_h
+    t = offset_s + np.cumsum(rng.exponential(mean, size=int(duration_s / mean * 2 + 50)))
+    return np.round(t[t < duration_s], 2)
 
 
 def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
@@ -148,11 +169,17 @@ def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
     # car following neither brakes nor accelerates away from it at the hand-back)
     cei = {"id": "cei", **common, "length": 4.4, "width": 1.8, "accel": 1.5, "decel": 6.0, "color": "255,140,0",
            "speedFactor": 1.0, "maxSpeed": DESIRED_SPEED_MPS}
+    from .sumocfg import chosen
+
+    through = _departures(config.through_veh_per_h, config.duration_s, 0.0, config.arrivals, config.seed, 0)
     events = [(t, f'<vehicle id="through.{i}" type="car" route="through" depart="{t:.2f}" departLane="best" '
-                  'departSpeed="max"/>') for i, t in enumerate(_departures(config.through_veh_per_h, config.duration_s, 0.0))]
+                  'departSpeed="max"/>') for i, t in enumerate(through)]
     n_cei = 0
-    for i, t in enumerate(_departures(config.ramp_veh_per_h, config.duration_s, 1.0)):
-        is_cei = config.cei_every > 0 and i % config.cei_every == config.cei_every - 1
+    for i, t in enumerate(_departures(config.ramp_veh_per_h, config.duration_s, 1.0, config.arrivals, config.seed, 1)):
+        if config.cei_share is not None:
+            is_cei = chosen(f"ramp.{i}", config.cei_share, config.seed)
+        else:
+            is_cei = config.cei_every > 0 and i % config.cei_every == config.cei_every - 1
         n_cei += is_cei
         kind = "cei" if is_cei else "car"
         events.append((t, f'<vehicle id="ramp.{i}{".cei" if is_cei else ""}" type="{kind}" route="ramp" '

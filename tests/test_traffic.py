@@ -9,7 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from cei_sumo.traffic import TrafficConfig, load_traffic, run_traffic
+import numpy as np
+
+from cei_sumo.traffic import TrafficConfig, load_traffic, run_traffic, write_routes
 
 pytestmark = pytest.mark.sumo
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,3 +48,28 @@ def test_short_traffic_run_reports_flow_and_merges(tmp_path):
     for k in ("throughput_veh_per_h", "mean_speed_mps", "mean_delay_s", "ramp_mean_delay_s", "steps_per_s"):
         assert s[k] == s[k], k  # not NaN
     assert 5.0 < s["mean_speed_mps"] < 35.0
+
+
+def test_poisson_arrivals_are_common_random_numbers_across_cei_shares(tmp_path):
+    import re
+
+    def routes(share, seed=4):
+        c = TrafficConfig(duration_s=600.0, arrivals="poisson", cei_share=share, seed=seed)
+        c.validate()
+        text = write_routes(c, tmp_path / f"r{share}_{seed}.rou.xml")[0].read_text()
+        return re.findall(r'id="(\w+\.\d+)(\.cei)?" type="\w+" route="\w+" depart="([\d.]+)"', text)
+
+    quarter, full = routes(0.25), routes(1.0)
+    assert [(v, t) for v, _, t in quarter] == [(v, t) for v, _, t in full]  # same arrivals
+    ramp = [t for v, _, t in full if v.startswith("ramp")]
+    gaps = np.diff(np.array(ramp, dtype=float))
+    assert len(ramp) > 60 and 0.4 < gaps.std() / gaps.mean() < 1.6  # exponential: cv about 1 (even: 0)
+    cei_q = {v for v, c, _ in quarter if c}
+    assert cei_q <= {v for v, c, _ in full if c} and 0.1 < len(cei_q) / len(ramp) < 0.4
+    assert routes(1.0, seed=5) != full  # seeded
+
+
+def test_traffic_config_validates_arrivals_and_share():
+    for kw, name in ((dict(arrivals="uniform"), "arrivals"), (dict(cei_share=1.2), "cei_share")):
+        with pytest.raises(ValueError, match=name):
+            TrafficConfig(**kw).validate()
