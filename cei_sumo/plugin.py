@@ -608,6 +608,11 @@ class CEIPlugin:
 
     def _hand_back(self, vid: str, reason: str) -> None:
         d = self.driven.pop(vid)
+        if reason == "stalled" and vid in self.api.vehicle.getIDList():
+            # a standing vehicle may be turned or off the lane centre: set it straight on the
+            # merge-lane centre first, so that SUMO's lane change starts from a clean pose
+            d.state = np.array([self.areas[d.area].lane_width_m, d.state[1], math.pi / 2, d.state[3]])
+            self.bridge.place(vid, d.state, self.areas[d.area])
         self.bridge.controlled.pop(vid, None)
         rec = d.record
         rec.hand_back_t_s, rec.hand_back_y_m, rec.hand_back_speed_mps = self.time_s, float(d.state[1]), float(d.state[3])
