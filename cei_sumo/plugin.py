@@ -118,6 +118,8 @@ class _Driven:
     state: np.ndarray
     record: MergeRecord
     saved: dict
+    params: DriverParams
+    """The driver's parameters: the area's track, the vehicle's own SUMO length and width."""
     inputs: np.ndarray = field(default_factory=lambda: np.zeros(3))
     accel_mps2: float = 0.0
     calm: int = 0
@@ -226,6 +228,7 @@ class CEIPlugin:
         self._done: set[tuple[str, int]] = set()
         self._pending_jump: dict[str, tuple] = {}
         self._ttc_watch: dict[str, tuple] = {}
+        self._sizes_warned: set[tuple[float, float]] = set()
         self._seen_merging: set[tuple[int, str]] = set()
         self._params: dict[tuple[int, str], DriverParams] = {}
         self._listener = None
@@ -445,7 +448,7 @@ class CEIPlugin:
         frame for the other areas), as ``(x, y, heading, speed, accel, length)``."""
         for d in self.driven.values():
             own = self.areas[d.area]
-            length = self._params[(d.area, d.role)].vehicle.length_m
+            length = d.params.vehicle.length_m
             x, y, th, v = (float(q) for q in d.state)
             states[d.area][d.vehicle_id] = np.array([x, y, th, v, d.accel_mps2, length])
             if len(self.areas) == 1:
@@ -467,10 +470,16 @@ class CEIPlugin:
         area = self.areas[i]
         role = "merge" if s[0] > area.lane_width_m / 2 else "through"
         params = self._params[(i, role)]
-        if abs(s[5] - params.vehicle.length_m) > 0.01 or abs(veh.getWidth(vid) - params.vehicle.width_m) > 0.01:
-            warnings.warn(f"CEIPlugin: vehicle {vid} is {s[5]:g} x {veh.getWidth(vid):g} m, the CEI model's "
-                          f"{params.vehicle.length_m:g} x {params.vehicle.width_m:g} m (positions are placed "
-                          "for the model's length)", stacklevel=3)
+        length, width = float(s[5]), float(veh.getWidth(vid))
+        if abs(length - params.vehicle.length_m) > 0.01 or abs(width - params.vehicle.width_m) > 0.01:
+            # the model drives the vehicle with its own size (one planner build per size)
+            params = replace(params, vehicle=replace(params.vehicle, length_m=length, width_m=width))
+            if (length, width) not in self._sizes_warned:
+                self._sizes_warned.add((length, width))
+                warnings.warn(f"CEIPlugin: vehicle {vid} is {length:g} x {width:g} m, not the paper's "
+                              f"{self._params[(i, role)].vehicle.length_m:g} x {self._params[(i, role)].vehicle.width_m:g} m: "
+                              "the CEI model drives it with its own size (a planner is built once per size)",
+                              stacklevel=3)
         saved = {"lane_change_mode": veh.getLaneChangeMode(vid), "speed_mode": veh.getSpeedMode(vid)}
         saved.update(self._armed.pop(vid, {}))  # the mode from before arming
         if self.highlight is not None:
@@ -482,7 +491,7 @@ class CEIPlugin:
         rng = np.random.default_rng([self.seed, zlib.crc32(key.encode())])
         driver = MultiCEIDriver(params, rng, self.bridge.step_s, max_others=self.max_others)
         rec = MergeRecord(vid, role, area.merge_edge_id, self.time_s, float(s[1]), float(s[3]))
-        self.driven[vid] = _Driven(vid, role, i, driver, s[:4].copy(), rec, saved, accel_mps2=float(s[4]),
+        self.driven[vid] = _Driven(vid, role, i, driver, s[:4].copy(), rec, saved, params, accel_mps2=float(s[4]),
                                    side="merge" if role == "merge" else "through")
         self.bridge.controlled[vid] = params.vehicle
         self.records[vid] = rec
@@ -498,7 +507,7 @@ class CEIPlugin:
             return
         area = self.areas[d.area]
         lw = area.lane_width_m
-        veh = self._params[(d.area, d.role)].vehicle
+        veh = d.params.vehicle
         ids = select_others(d.vehicle_id, d.state, states, lw, self.max_others, self.perception_range_m,
                             band_left_m=lw / 2 + veh.width_m / 2)
         others = [OtherVehicle(vid, np.asarray(states[vid][:4], dtype=float), float(states[vid][4]),
@@ -524,7 +533,7 @@ class CEIPlugin:
         if side == "merge":
             d.record.aborts += 1
             return
-        rec, y0, length = d.record, d.state[1], self._params[(d.area, d.role)].vehicle.length_m
+        rec, y0, length = d.record, d.state[1], d.params.vehicle.length_m
         rec.crossing_t_s, rec.crossing_y_m = self.time_s, float(y0)
         self._ttc_watch[d.vehicle_id] = (rec, d.area, self.time_s + TTC_WINDOW_S)
         band = [(vid, s) for vid, s in states.items() if vid != d.vehicle_id and -half < s[0] < half]
@@ -547,7 +556,7 @@ class CEIPlugin:
         """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently."""
         from .model.vehicle import pursuit_inputs
 
-        params = self._params[(d.area, d.role)]
+        params = d.params
         veh, dt = params.vehicle, self.bridge.step_s
         v = float(d.state[3])
         a = float(np.clip((self._sumo_speed(d.vehicle_id, v) - v) / dt, -self.hand_back_rule.max_sumo_decel_mps2,
@@ -556,7 +565,7 @@ class CEIPlugin:
         d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
 
     def _advance(self, d: _Driven) -> None:
-        veh = self._params[(d.area, d.role)].vehicle
+        veh = d.params.vehicle
         new = vehicle_step(d.state, d.inputs, veh, self.bridge.step_s)
         d.accel_mps2 = float((new[3] - d.state[3]) / self.bridge.step_s)
         d.state = new
@@ -566,7 +575,7 @@ class CEIPlugin:
 
     def _hand_back_reason(self, d: _Driven) -> str:
         rule, frame, s = self.hand_back_rule, self.areas[d.area], d.state
-        length = self._params[(d.area, d.role)].vehicle.length_m
+        length = d.params.vehicle.length_m
         if s[1] + length / 2 >= frame.road_length_m - rule.end_margin_m:
             return "end_of_road"
         if d.role == "merge" and d.side == "merge" and s[3] < rule.stall_speed_mps:

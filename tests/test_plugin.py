@@ -195,3 +195,35 @@ def test_a_vehicle_handed_back_while_another_perceives_it(tmp_path):
         cei.detach()
     finally:
         traci.close()
+
+
+def test_a_vehicle_of_another_size_is_driven_with_its_own_size(tmp_path):
+    import libsumo as traci
+
+    routes = tmp_path / "big.rou.xml"
+    routes.write_text("""<routes>
+  <vType id="car" length="4.4" width="1.8" sigma="0"/>
+  <vType id="cei"/>
+  <route id="main" edges="up acc down"/><route id="onramp" edges="ramp acc down"/>
+  <vehicle id="t0" type="car" route="main" depart="0" departSpeed="27"/>
+  <vehicle id="m" type="cei" route="onramp" depart="3" departSpeed="20" departPos="150"/>
+</routes>""")  # SUMO's default vType: 5 x 1.8 m
+    traci.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(routes), "--step-length", "0.02",
+                 "--collision.action", "warn", "--collision.mingap-factor", "0", "--no-step-log", "true",
+                 "--no-warnings", "true"])
+    try:
+        cei = CEIPlugin(vtypes=["cei"]).attach(traci, listen=True)
+        collisions = []
+        with pytest.warns(UserWarning, match="5 x 1.8 m.*drives it with its own size"):
+            while traci.simulation.getTime() < 40.0 and ("m" not in cei.records or "m" in cei.driven):
+                traci.simulationStep()
+                collisions += traci.simulation.getCollisions()
+                if "m" in cei.driven:
+                    assert cei.driven["m"].params.vehicle.length_m == 5.0
+        traci.simulationStep()  # the first SUMO-driven step: the jump is measured
+        rec = cei.records["m"]
+        assert rec.hand_back_reason == "merged" and not rec.collision_with and not collisions
+        assert rec.jump_position_m < 0.05  # placed for its own length: SUMO's front where the model's is
+        cei.detach()
+    finally:
+        traci.close()
