@@ -240,7 +240,8 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         work.mkdir(parents=True, exist_ok=True)
         routes, n_cei = write_routes(config, work / "traffic.rou.xml")
         cmd = [sumo_binary(gui), "-n", frame.net_file, "-r", str(routes), "--step-length", repr(config.step_s),
-               "--collision.action", "warn", "--seed", str(config.seed % 2**31), "--no-step-log", "true",
+               "--collision.action", "warn", "--collision.mingap-factor", "0",  # a collision = an overlap
+               "--seed", str(config.seed % 2**31), "--no-step-log", "true",
                "--no-warnings", "true", "--end", repr(config.duration_s),
                *baseline.sumo_options({config.lane_change_model})]
         if gui:
