@@ -99,6 +99,7 @@ from .model.geometry import vehicles_collide
 from .model.multi import DEFAULT_MAX_OTHERS, MultiCEIDriver, OtherVehicle
 from .model.vehicle import step as vehicle_step
 from .params import DESIRED_SPEED_MPS, DriverParams, override
+from .perception import select_others, time_to_collision_s
 from .records import TTC_WINDOW_S, HandBack, MergeRecord
 from .resources import network_path
 from .sumo.bridge import SumoBridge, net_heading_rad, pose_to_net, poses_to_merge
@@ -134,43 +135,6 @@ def _listener_base():
     from traci import StepListener  # libsumo.StepListener is the same class
 
     return StepListener
-
-
-def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: float, k: int,
-                  range_m: float, band_left_m: float | None = None) -> list[str]:
-    """Ids of up to ``k`` perceived vehicles around ``own`` (merge-frame states by id).
-
-    Only vehicles in the two-lane band (``-band_left_m <= x <= 2 lw``; ``band_left_m`` defaults
-    to ``lw``; the plugin passes ``lw/2 + w/2``: a vehicle of width ``w`` in a lane further left
-    counts once its body reaches the through lane; ``x <= 2 lw``: not yet on an angled ramp)
-    count. In this order, each if it exists within ``range_m`` longitudinally: the nearest
-    vehicle ahead in the through lane (leader), the nearest behind in the through lane
-    (follower), the nearest in the merge lane (ahead, beside or behind); then, while slots are
-    left, the nearest of the rest.
-    """
-    y0 = own[1]
-    left = lane_width_m if band_left_m is None else band_left_m
-    near = [(abs(s[1] - y0), vid) for vid, s in candidates.items()
-            if vid != own_id and abs(s[1] - y0) <= range_m and -left <= s[0] <= 2.0 * lane_width_m]
-    near.sort()
-    half = lane_width_m / 2.0
-    chosen: list[str] = []
-
-    def first(pred):
-        for _, vid in near:
-            if vid not in chosen and pred(candidates[vid]):
-                chosen.append(vid)
-                return
-
-    first(lambda s: s[0] < half and s[1] > y0)
-    first(lambda s: s[0] < half and s[1] <= y0)
-    first(lambda s: s[0] >= half)
-    for _, vid in near:
-        if len(chosen) >= k:
-            break
-        if vid not in chosen:
-            chosen.append(vid)
-    return chosen[:k]
 
 
 class CEIPlugin:
@@ -647,20 +611,9 @@ class CEIPlugin:
             if self.time_s > until or vid not in pic:
                 del self._ttc_watch[vid]
                 continue
-            own = pic[vid]
-            half = self.areas[area].lane_width_m / 2
-            same = [s for k, s in pic.items() if k != vid and abs(s[0] - own[0]) < half]
-            for other in (min((s for s in same if s[1] > own[1]), key=lambda s: s[1], default=None),
-                          max((s for s in same if s[1] <= own[1]), key=lambda s: s[1], default=None)):
-                if other is None:
-                    continue
-                ahead, behind = (other, own) if other[1] > own[1] else (own, other)
-                gap = ahead[1] - behind[1] - 0.5 * (ahead[5] + behind[5])
-                closing = behind[3] - ahead[3]
-                if closing > 0.0:
-                    ttc = max(gap, 0.0) / closing
-                    if not ttc >= rec.ttc_min_after_crossing_s:  # nan or larger
-                        rec.ttc_min_after_crossing_s = float(ttc)
+            ttc = time_to_collision_s(vid, pic, self.areas[area].lane_width_m / 2)
+            if ttc == ttc and not ttc >= rec.ttc_min_after_crossing_s:  # a number, below the minimum so far
+                rec.ttc_min_after_crossing_s = ttc
 
     def _measure_jumps(self, states: list[dict]) -> None:
         for vid, (s0, t0, area, rec) in list(self._pending_jump.items()):

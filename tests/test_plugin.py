@@ -227,3 +227,16 @@ def test_a_vehicle_of_another_size_is_driven_with_its_own_size(tmp_path):
         cei.detach()
     finally:
         traci.close()
+
+
+def test_time_to_collision_in_the_own_lane_only():
+    from cei_sumo.perception import time_to_collision_s
+
+    s = lambda x, y, v: np.array([x, y, math.pi / 2, v, 0.0, 4.4])  # noqa: E731
+    states = {"me": s(0.0, 0.0, 20.0), "lead": s(0.1, 30.0, 10.0), "beside": s(3.5, 5.0, 0.0),
+              "foll": s(0.0, -20.0, 25.0)}
+    # ahead: (30 - 4.4) / (20 - 10) = 2.56 s; behind: (20 - 4.4) / (25 - 20) = 3.12 s
+    assert time_to_collision_s("me", states, 1.75) == pytest.approx(2.56)
+    states["foll"] = s(0.0, -10.0, 30.0)  # (10 - 4.4) / 10 = 0.56 s
+    assert time_to_collision_s("me", states, 1.75) == pytest.approx(0.56)
+    assert math.isnan(time_to_collision_s("beside", states, 1.75))  # alone in the merge lane
