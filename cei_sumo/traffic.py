@@ -1,6 +1,8 @@
 """Background traffic: SUMO-driven through and ramp flows with CEI-driven merging vehicles.
 
-``cei-sumo traffic scenarios/traffic.toml --out results/traffic [--no-cei] [--gui]``
+``cei-sumo traffic scenarios/traffic.toml --out results/traffic [--no-cei] [--gui]``, or a user's
+own SUMO scenario as it is: ``cei-sumo traffic --sumocfg FILE --cei-vtype T [--cei-share F]
+[--seed N] --out DIR`` (:func:`run_sumocfg`, :mod:`.sumocfg`).
 
 A traffic scenario (TOML; every key optional, defaults below) says::
 
@@ -13,6 +15,8 @@ A traffic scenario (TOML; every key optional, defaults below) says::
     through_veh_per_h = 1800  # on the through road, evenly spaced
     ramp_veh_per_h = 600      # on the ramp, evenly spaced
     cei_every = 10            # every n-th ramp vehicle has vType "cei" (0: none)
+    cei_share = 0.5           # or: a seeded share of the ramp vehicles (instead of cei_every)
+    arrivals = "even"         # or "poisson": seeded exponential headways (same for every share)
     [vtype]                   # SUMO vType attributes of all vehicles (cei ones keep 4.4 x 1.8 m)
     sigma = 0.5
     [cei]                     # CEIPlugin options: max_others, take_over_y_m, perception_range_m
@@ -23,6 +27,10 @@ are left to SUMO's ``lane_change_model``, so the two runs compare CEI merging wi
 the traffic level. Everything is deterministic for a seed (evenly spaced departures, SUMO's
 ``--seed``, the plugin's seeded drivers).
 
+Near misses: per merge ``leader_gap_m`` / ``follower_gap_m`` (bumper to bumper at the crossing)
+and ``ttc_min_after_crossing_s`` (3 s after it); in the summary their minima and ``near_misses``
+(:func:`cei_sumo.records.is_near_miss`: a gap below 5 m or a TTC below 1.5 s).
+
 The summary (``summary.json``) holds per merge the plugin's :class:`~cei_sumo.plugin.MergeRecord`
 (``merges.parquet``, one row per CEI vehicle) and the flow over the merge area, the merge edge
 from ``y = 0`` to the end of the merge lane (``l_ml`` m), for vehicles entering it after the
@@ -32,7 +40,9 @@ warm-up and leaving it before the end:
 - ``mean_speed_mps``: space-mean speed, ``n l_ml / sum(travel times)``;
 - ``mean_delay_s``: mean travel time minus ``l_ml / v_ref``, ``v_ref`` = the desired speed
   (27.8 m/s): the time lost against crossing the merge area at 100 km/h;
-- the same per class (``through_`` / ``ramp_``), SUMO's collisions and teleports, and the
+- the same per class, by where a vehicle enters the merge edge (``ramp_``: in the merge lane,
+  ``through_``: in any other lane; not by its id), and with ``--sumocfg`` per merge area
+  (``areas``); SUMO's collisions and teleports, and the
   run's speed: ``steps_per_s``, ``real_time_factor`` (planner build time excluded, reported
   as ``planner_build_s``).
 """
@@ -53,7 +63,9 @@ import pandas as pd
 from .params import DESIRED_SPEED_MPS, STEP_S
 from .sumo import baseline
 from .sumo.bridge import sumo_binary
-from .sumo.network import default_network, read_merge_network
+from .records import is_near_miss
+from .resources import network_path
+from .sumo.network import read_merge_network
 
 try:
     import tomllib
@@ -65,7 +77,7 @@ except ImportError:  # Python 3.10
 class TrafficConfig:
     """A traffic scenario; see the module docstring."""
 
-    network: str = str(default_network().parents[1] / "onramp" / "onramp.net.xml")
+    network: str = str(network_path("onramp"))
     duration_s: float = 330.0
     warmup_s: float = 30.0
     seed: int = 0
@@ -74,6 +86,12 @@ class TrafficConfig:
     through_veh_per_h: float = 1800.0
     ramp_veh_per_h: float = 600.0
     cei_every: int = 10
+    cei_share: float | None = None
+    """A seeded share of the ramp vehicles is CEI (:func:`cei_sumo.sumocfg.chosen` on the id), instead
+    of every ``cei_every``-th; nested across shares for one seed."""
+    arrivals: str = "even"
+    """``even`` (evenly spaced) or ``poisson`` (exponential headways drawn from the seed; the same
+    arrivals whatever the CEI share: common random numbers)."""
     vtype: tuple = (("sigma", 0.5),)
     cei: tuple = ()
     through_route: tuple = ("up", "acc", "down")
@@ -87,6 +105,9 @@ class TrafficConfig:
             ("through_veh_per_h", self.through_veh_per_h >= 0, "a flow >= 0 veh/h"),
             ("ramp_veh_per_h", self.ramp_veh_per_h >= 0, "a flow >= 0 veh/h"),
             ("cei_every", isinstance(self.cei_every, int) and self.cei_every >= 0, "an integer >= 0"),
+            ("cei_share", self.cei_share is None or (isinstance(self.cei_share, (int, float))
+                                                     and 0.0 <= self.cei_share <= 1.0), "a share in [0, 1]"),
+            ("arrivals", self.arrivals in ("even", "poisson"), "'even' or 'poisson'"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -107,9 +128,11 @@ def load_traffic(path: str | Path) -> TrafficConfig:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} (expected {sorted(known)})")
     kw = {k: data[k] for k in ("duration_s", "warmup_s", "seed", "lane_change_model") if k in data}
     if "network" in data:
-        kw["network"] = str((path.parent / data["network"]).resolve())
+        kw["network"] = str(network_path(data["network"], path.parent))  # a packaged name or a path
     flows = data.get("flows", {})
-    for k in ("through_veh_per_h", "ramp_veh_per_h", "cei_every"):
+    if "cei_every" in flows and "cei_share" in flows:
+        raise ValueError(f"{path}: flows: give cei_every or cei_share, not both")
+    for k in ("through_veh_per_h", "ramp_veh_per_h", "cei_every", "cei_share", "arrivals"):
         if k in flows:
             kw[k] = flows[k]
     if "routes" in data:
@@ -122,10 +145,18 @@ def load_traffic(path: str | Path) -> TrafficConfig:
     return config
 
 
-def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float) -> np.ndarray:
+def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float, arrivals: str = "even",
+                seed: int = 0, stream: int = 0) -> np.ndarray:
+    """Departure times, s: evenly spaced from ``offset_s``, or Poisson (exponential headways of
+    mean ``3600 / rate`` from the generator ``(seed, stream)``, rounded to 0.01 s)."""
     if rate_veh_per_h <= 0:
         return np.zeros(0)
-    return np.arange(offset_s, duration_s, 3600.0 / rate_veh_per_h)
+    if arrivals == "even":
+        return np.arange(offset_s, duration_s, 3600.0 / rate_veh_per_h)
+    rng = np.random.default_rng([int(seed) % 2**32, stream])
+    mean = 3600.0 / rate_veh_per_h
+    t = offset_s + np.cumsum(rng.exponential(mean, size=int(duration_s / mean * 2 + 50)))
+    return np.round(t[t < duration_s], 2)
 
 
 def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
@@ -138,11 +169,17 @@ def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
     # car following neither brakes nor accelerates away from it at the hand-back)
     cei = {"id": "cei", **common, "length": 4.4, "width": 1.8, "accel": 1.5, "decel": 6.0, "color": "255,140,0",
            "speedFactor": 1.0, "maxSpeed": DESIRED_SPEED_MPS}
+    from .sumocfg import chosen
+
+    through = _departures(config.through_veh_per_h, config.duration_s, 0.0, config.arrivals, config.seed, 0)
     events = [(t, f'<vehicle id="through.{i}" type="car" route="through" depart="{t:.2f}" departLane="best" '
-                  'departSpeed="max"/>') for i, t in enumerate(_departures(config.through_veh_per_h, config.duration_s, 0.0))]
+                  'departSpeed="max"/>') for i, t in enumerate(through)]
     n_cei = 0
-    for i, t in enumerate(_departures(config.ramp_veh_per_h, config.duration_s, 1.0)):
-        is_cei = config.cei_every > 0 and i % config.cei_every == config.cei_every - 1
+    for i, t in enumerate(_departures(config.ramp_veh_per_h, config.duration_s, 1.0, config.arrivals, config.seed, 1)):
+        if config.cei_share is not None:
+            is_cei = chosen(f"ramp.{i}", config.cei_share, config.seed)
+        else:
+            is_cei = config.cei_every > 0 and i % config.cei_every == config.cei_every - 1
         n_cei += is_cei
         kind = "cei" if is_cei else "car"
         events.append((t, f'<vehicle id="ramp.{i}{".cei" if is_cei else ""}" type="{kind}" route="ramp" '
@@ -158,17 +195,20 @@ def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
 
 @dataclass
 class FlowCounter:
-    """Entry and exit times of vehicles on the merge edge (the merge area)."""
+    """Entry and exit times of vehicles on the merge edge (the merge area), and where each
+    entered: ``ramp`` (in the merge lane, SUMO lane index 0) or ``through`` (any other lane)."""
 
     edge_id: str
     entered: dict = field(default_factory=dict)
     left: dict = field(default_factory=dict)
+    entry: dict = field(default_factory=dict)
     _present: set = field(default_factory=set)
 
     def update(self, api, t: float) -> None:
         now = set(api.edge.getLastStepVehicleIDs(self.edge_id))
         for vid in now - self._present:
             self.entered.setdefault(vid, t)
+            self.entry.setdefault(vid, "ramp" if api.vehicle.getLaneIndex(vid) == 0 else "through")
         for vid in self._present - now:
             self.left.setdefault(vid, t)
         self._present = now
@@ -177,8 +217,8 @@ class FlowCounter:
         out = {}
         done = {v: (self.entered[v], self.left[v]) for v in self.left if v in self.entered and self.entered[v] >= warmup_s}
         span_h = (end_s - warmup_s) / 3600.0
-        for cls, pred in (("", lambda v: True), ("through_", lambda v: v.startswith("through")),
-                          ("ramp_", lambda v: v.startswith("ramp"))):
+        for cls, pred in (("", lambda v: True), ("through_", lambda v: self.entry.get(v) == "through"),
+                          ("ramp_", lambda v: self.entry.get(v) == "ramp")):
             tt = np.array([b - a for v, (a, b) in done.items() if pred(v)])
             out[f"{cls}vehicles"] = int(tt.size)
             out[f"{cls}throughput_veh_per_h"] = float(sum(1 for v in self.left if pred(v) and self.left[v] >= warmup_s) / span_h)
@@ -200,7 +240,8 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         work.mkdir(parents=True, exist_ok=True)
         routes, n_cei = write_routes(config, work / "traffic.rou.xml")
         cmd = [sumo_binary(gui), "-n", frame.net_file, "-r", str(routes), "--step-length", repr(config.step_s),
-               "--collision.action", "warn", "--seed", str(config.seed % 2**31), "--no-step-log", "true",
+               "--collision.action", "warn", "--collision.mingap-factor", "0",  # a collision = an overlap
+               "--seed", str(config.seed % 2**31), "--no-step-log", "true",
                "--no-warnings", "true", "--end", repr(config.duration_s),
                *baseline.sumo_options({config.lane_change_model})]
         if gui:
@@ -256,15 +297,106 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         "merge_area_length_m": frame.merge_lane_length_m,
     }
     summary.update(counter.metrics(frame.merge_lane_length_m, config.warmup_s, config.duration_s, DESIRED_SPEED_MPS))
+    merges = _merge_summary(summary, plugin)
+    if out is not None:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        merges.to_parquet(out / "merges.parquet", index=False)
+    return summary | {"merge_rows": merges}
+
+
+def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
+    """The plugin's merges as a table; their counts and extremes added to ``summary``."""
     merges = pd.DataFrame(plugin.summary_rows() if plugin is not None else [])
     if plugin is not None and len(merges):
         summary["merges"] = int(len(merges))
         summary["merges_handed_back"] = int((merges["hand_back_reason"] == "merged").sum())
+        summary["merges_stalled"] = int((merges["hand_back_reason"] == "stalled").sum())
         summary["merge_collisions"] = int((merges["collision_with"] != "").sum())
+        crossed = merges[merges["role"] == "merge"]
+        summary["min_leader_gap_at_crossing_m"] = float(crossed["leader_gap_m"].min()) if len(crossed) else math.nan
+        summary["min_follower_gap_at_crossing_m"] = float(crossed["follower_gap_m"].min()) if len(crossed) else math.nan
+        summary["min_ttc_after_crossing_s"] = float(crossed["ttc_min_after_crossing_s"].min()) if len(crossed) else math.nan
+        summary["near_misses"] = int(sum(is_near_miss(a, b, c) for a, b, c in zip(
+            crossed["leader_gap_m"], crossed["follower_gap_m"], crossed["ttc_min_after_crossing_s"])))
         summary["max_jump_position_m"] = float(merges["jump_position_m"].abs().max())
         summary["max_jump_speed_mps"] = float(merges["jump_speed_mps"].abs().max())
         summary["solver_time_median_s"] = float(np.nanmedian(merges["solver_time_median_s"]))
         summary["solver_time_max_s"] = float(np.nanmax(merges["solver_time_max_s"]))
+    return merges
+
+
+def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None = None, cei_share: float = 1.0,
+                seed: int = 0, gui: bool = False, use_cei: bool = True) -> dict:
+    """Run a user's ``.sumocfg`` as it is, CEI merging driving vType ``cei_vtype`` (or a seeded
+    ``cei_share`` of its vehicles) in every merge area (:mod:`.sumocfg`); returns (and with
+    ``out_dir`` writes) the same ``summary.json`` / ``merges.parquet`` as :func:`run_traffic`, the
+    flow metrics of the first area under today's names and every area's under ``areas``."""
+    from .plugin import CEIPlugin
+    from .sumo.bridge import SumoBridge
+    from .sumo.network import read_merge_areas
+    from .sumocfg import check_request, read_sumocfg
+
+    cfg = read_sumocfg(sumocfg)
+    check_request(cfg, cei_vtype, cei_share)
+    areas = read_merge_areas(cfg.net_file)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    bridge = SumoBridge(areas[0], gui=gui, step_s=STEP_S, seed=seed % 2**31, config_file=str(cfg.path),
+                        extra_args=["--collision.mingap-factor", "0"])
+    bridge.start()
+    api = bridge.api
+    plugin, build_s, pairs, departed, steps = None, 0.0, {}, 0, 0
+    counters = [FlowCounter(a.merge_edge_id) for a in areas]
+    try:
+        if use_cei:
+            t0 = time.perf_counter()
+            plugin = CEIPlugin(vtypes=[cei_vtype], share=cei_share, seed=seed).attach(api, listen=True)
+            build_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        while api.simulation.getMinExpectedNumber() > 0 and (cfg.end_s is None or api.simulation.getTime() < cfg.end_s):
+            api.simulationStep()
+            steps += 1
+            t = api.simulation.getTime()
+            for c in counters:
+                c.update(api, t)
+            for c in api.simulation.getCollisions():
+                pairs.setdefault((c.collider, c.victim), round(t, 2))
+            departed += api.simulation.getDepartedNumber()
+        wall = time.perf_counter() - t0
+        sim_s = steps * STEP_S
+        teleports = api.simulation.getStartingTeleportNumber()
+        if plugin is not None:
+            plugin.detach()
+    finally:
+        bridge.close()
+    summary = {
+        "config": {"sumocfg": str(cfg.path), "cei_vtype": cei_vtype, "cei_share": cei_share, "seed": seed},
+        "cei": bool(plugin is not None),
+        "cei_vehicles": len(plugin.selected) if plugin is not None else 0,
+        "vehicles_inserted": int(departed),
+        "vehicles_in_merge_area": len(counters[0].entered),
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps / wall if wall > 0 else math.nan,
+        "real_time_factor": sim_s / wall if wall > 0 else math.nan,
+        "planner_build_s": build_s,
+        "sumo_collisions": len(pairs),
+        "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in pairs.items()],
+        "teleports": int(teleports),
+        "merge_area_length_m": areas[0].merge_lane_length_m,
+    }
+    end_s = cfg.begin_s + sim_s
+    warmup_s = cfg.begin_s
+    summary.update(counters[0].metrics(areas[0].merge_lane_length_m, warmup_s, end_s, DESIRED_SPEED_MPS))
+    summary["areas"] = [{"merge_edge_id": a.merge_edge_id, "merge_area_length_m": a.merge_lane_length_m,
+                         **c.metrics(a.merge_lane_length_m, warmup_s, end_s, DESIRED_SPEED_MPS)}
+                        for a, c in zip(areas, counters)]
+    merges = _merge_summary(summary, plugin)
+    if plugin is not None:
+        merged = {r.vehicle_id for r in plugin.merge_records if r.role == "merge"
+                  and (r.crossing_y_m == r.crossing_y_m or r.hand_back_reason == "stalled")}
+        summary["cei_merged"] = len(merged)
     if out is not None:
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
         merges.to_parquet(out / "merges.parquet", index=False)
@@ -273,7 +405,7 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
 
 def describe(summary: dict) -> str:
     s = summary
-    head = (f"{'CEI' if s['cei'] else s['config']['lane_change_model']} merging, {s['vehicles_inserted']} vehicles "
+    head = (f"{'CEI' if s['cei'] else s['config'].get('lane_change_model', 'SUMO')} merging, {s['vehicles_inserted']} vehicles "
             f"({s['cei_vehicles']} of vType cei): ")
     flow = (f"throughput {s['throughput_veh_per_h']:.0f} veh/h, mean speed {s['mean_speed_mps']:.1f} m/s, "
             f"delay {s['mean_delay_s']:.2f} s (ramp {s['ramp_mean_delay_s']:.2f} s) in the merge area; ")

@@ -153,3 +153,90 @@ def test_traci_close_detaches_a_listening_plugin(tmp_path):
     conn.close()  # removes the listener: its cleanUp detaches the plugin while SUMO still runs
     assert cei.api is None and not cei.driven
     assert cei.records["m"].hand_back_reason == "detach"
+
+
+def test_plugin_finds_a_packaged_network_by_name_from_any_folder(tmp_path, monkeypatch):
+    traci = start(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    try:
+        cei = CEIPlugin(ids=["m"], net_file="onramp").attach(traci)
+        assert Path(cei.frame.net_file) == ONRAMP.resolve() and len(cei.areas) == 1
+        cei.detach()
+    finally:
+        traci.close()
+
+
+def test_a_vehicle_handed_back_while_another_perceives_it(tmp_path):
+    """Regression (issue 13): a CEI vehicle handed back in a step stayed in the step's picture as a
+    4-element model state, and the next CEI driver perceiving it crashed with ``IndexError: index 4
+    is out of bounds``. Now it is perceived as SUMO reports it, with its acceleration."""
+    import libsumo as traci
+
+    routes = tmp_path / "two.rou.xml"
+    cars = [(0.0, '<vehicle id="t0" type="car" route="main" depart="0" departSpeed="27"/>')]
+    ceis = [(t, f'<vehicle id="c{i}" type="cei" route="onramp" depart="{t}" departSpeed="20" departPos="150"/>')
+            for i, t in enumerate((1.0, 3.0, 5.0))]
+    routes.write_text(ROUTES.format(vehicles="\n".join(x for _, x in sorted(cars + ceis, key=lambda v: v[0]))))
+    traci.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(routes), "--step-length", "0.02",
+                 "--collision.action", "warn", "--no-step-log", "true", "--no-warnings", "true"])
+    try:
+        cei = CEIPlugin(vtypes=["cei"]).attach(traci, listen=True)
+        overlap = []
+        while traci.simulation.getTime() < 40.0 and (len(cei.records) < 3 or cei.driven):
+            before = set(cei.driven)
+            traci.simulationStep()
+            handed = before - set(cei.driven)
+            if handed and cei.driven:
+                overlap.append((handed, set(cei.driven)))
+        assert len(cei.records) == 3
+        assert overlap, "no step where one CEI vehicle was handed back while another was driven"
+        for rec in cei.records.values():
+            assert rec.hand_back_reason == "merged" and not rec.collision_with and rec.aborts == 0, rec
+        cei.detach()
+    finally:
+        traci.close()
+
+
+def test_a_vehicle_of_another_size_is_driven_with_its_own_size(tmp_path):
+    import libsumo as traci
+
+    routes = tmp_path / "big.rou.xml"
+    routes.write_text("""<routes>
+  <vType id="car" length="4.4" width="1.8" sigma="0"/>
+  <vType id="cei"/>
+  <route id="main" edges="up acc down"/><route id="onramp" edges="ramp acc down"/>
+  <vehicle id="t0" type="car" route="main" depart="0" departSpeed="27"/>
+  <vehicle id="m" type="cei" route="onramp" depart="3" departSpeed="20" departPos="150"/>
+</routes>""")  # SUMO's default vType: 5 x 1.8 m
+    traci.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(routes), "--step-length", "0.02",
+                 "--collision.action", "warn", "--collision.mingap-factor", "0", "--no-step-log", "true",
+                 "--no-warnings", "true"])
+    try:
+        cei = CEIPlugin(vtypes=["cei"]).attach(traci, listen=True)
+        collisions = []
+        with pytest.warns(UserWarning, match="5 x 1.8 m.*drives it with its own size"):
+            while traci.simulation.getTime() < 40.0 and ("m" not in cei.records or "m" in cei.driven):
+                traci.simulationStep()
+                collisions += traci.simulation.getCollisions()
+                if "m" in cei.driven:
+                    assert cei.driven["m"].params.vehicle.length_m == 5.0
+        traci.simulationStep()  # the first SUMO-driven step: the jump is measured
+        rec = cei.records["m"]
+        assert rec.hand_back_reason == "merged" and not rec.collision_with and not collisions
+        assert rec.jump_position_m < 0.05  # placed for its own length: SUMO's front where the model's is
+        cei.detach()
+    finally:
+        traci.close()
+
+
+def test_time_to_collision_in_the_own_lane_only():
+    from cei_sumo.perception import time_to_collision_s
+
+    s = lambda x, y, v: np.array([x, y, math.pi / 2, v, 0.0, 4.4])  # noqa: E731
+    states = {"me": s(0.0, 0.0, 20.0), "lead": s(0.1, 30.0, 10.0), "beside": s(3.5, 5.0, 0.0),
+              "foll": s(0.0, -20.0, 25.0)}
+    # ahead: (30 - 4.4) / (20 - 10) = 2.56 s; behind: (20 - 4.4) / (25 - 20) = 3.12 s
+    assert time_to_collision_s("me", states, 1.75) == pytest.approx(2.56)
+    states["foll"] = s(0.0, -10.0, 30.0)  # (10 - 4.4) / 10 = 0.56 s
+    assert time_to_collision_s("me", states, 1.75) == pytest.approx(0.56)
+    assert math.isnan(time_to_collision_s("beside", states, 1.75))  # alone in the merge lane

@@ -70,6 +70,35 @@ def centre_from_front(front_xy, theta_net_rad, length_m):
     return f - 0.5 * length_m * np.stack([np.cos(theta_net_rad), np.sin(theta_net_rad)], axis=-1)
 
 
+def pose_to_net(frame: MergeFrame, x: float, y: float, theta: float, length_m: float) -> tuple[np.ndarray, float]:
+    """SUMO's front bumper ``(x_net, y_net)`` and network heading of a merge-frame centre pose.
+
+    On a straight road: the centre mapped to the network plus ``length/2`` along the heading.
+    On a curve the front is mapped from the frame (``centre + length/2`` along ``theta`` in the
+    frame), so a vehicle at ``x = 0`` has its front on the through lane's centre line too; the
+    heading is the one at the front (SPEC section 10).
+    """
+    if frame.straight:
+        theta_net = float(frame.heading_to_net(theta))
+        return front_from_centre(frame.to_net(np.array([x, y])), theta_net, length_m), theta_net
+    front = np.array([x + 0.5 * length_m * math.cos(theta), y + 0.5 * length_m * math.sin(theta)])
+    return frame.to_net(front), float(frame.heading_to_net(theta, front[1]))
+
+
+def poses_to_merge(frame: MergeFrame, front_net, theta_net, length_m) -> np.ndarray:
+    """Merge-frame centre poses ``(n, 3)`` ``(x, y, theta)`` of SUMO front bumpers ``(n, 2)`` with
+    network headings ``(n,)`` and lengths ``(n,)``; the inverse of :func:`pose_to_net`."""
+    front_net, theta_net = np.asarray(front_net, dtype=float), np.asarray(theta_net, dtype=float)
+    length_m = np.asarray(length_m, dtype=float)
+    if frame.straight:
+        xy = frame.to_merge(centre_from_front(front_net, theta_net, length_m[..., None]))
+        return np.column_stack([xy, frame.heading_to_merge(theta_net)])
+    front = frame.to_merge(front_net)
+    theta = frame.heading_to_merge(theta_net, front[:, 1])
+    centre = front - 0.5 * length_m[:, None] * np.column_stack([np.cos(theta), np.sin(theta)])
+    return np.column_stack([centre, theta])
+
+
 @dataclass(frozen=True)
 class VehicleState:
     """A vehicle's state in the merge frame: centre ``(x, y)`` m, heading rad, speed m/s."""
@@ -108,6 +137,7 @@ class SumoBridge:
         seed: int = 0,
         extra_args: Sequence[str] = (),
         route_files: Sequence[str] = (),
+        config_file: str | None = None,
     ):
         if gui:
             backend = "traci"
@@ -120,6 +150,9 @@ class SumoBridge:
         self.seed = seed
         self.extra_args = tuple(extra_args)
         self.route_files = tuple(route_files)
+        self.config_file = config_file
+        """A user's ``.sumocfg``: started as it is (``-c``), with only the step length, collision
+        handling and seed of this bridge added (command-line options override the file's)."""
         self.api = None
         self._label: str | None = None
         self.controlled: dict[str, VehicleParams] = {}
@@ -129,6 +162,13 @@ class SumoBridge:
 
     def command(self) -> list[str]:
         """The SUMO command line this bridge starts."""
+        if self.config_file is not None:
+            cmd = [sumo_binary(self.gui), "-c", str(self.config_file), "--step-length", repr(self.step_s),
+                   "--collision.action", "warn", "--collision.check-junctions", "true", "--seed", str(self.seed),
+                   "--no-step-log", "true", "--duration-log.disable", "true"]
+            if self.gui:
+                cmd += ["--start", "--quit-on-end"]
+            return cmd + list(self.extra_args)
         cmd = [
             sumo_binary(self.gui),
             "--net-file", str(self.frame.net_file),
@@ -272,17 +312,17 @@ class SumoBridge:
         if vehicle_id in ids:
             self.api.vehicle.remove(vehicle_id)
 
-    def place(self, vehicle_id: str, state: np.ndarray) -> None:
+    def place(self, vehicle_id: str, state: np.ndarray, frame: MergeFrame | None = None) -> None:
         """Command a controlled vehicle to merge-frame ``state`` for the next step.
 
-        Converts the centre to SUMO's front bumper and the heading to SUMO's angle, then
+        Converts the centre to SUMO's front bumper and the heading to SUMO's angle (in ``frame``,
+        default the bridge's: a network with several merge areas has one frame each), then
         ``setSpeed`` + ``moveToXY(keepRoute=3)``. Must be called every step (SPEC section 9).
         """
+        frame = frame or self.frame
         length = self.controlled[vehicle_id].length_m
         x, y, theta, v = (float(s) for s in state)
-        centre = self.frame.to_net(np.array([x, y]))
-        theta_net = float(self.frame.heading_to_net(theta))
-        fx, fy = front_from_centre(centre, theta_net, length)
+        (fx, fy), theta_net = pose_to_net(frame, x, y, theta, length)
         self.api.vehicle.setSpeed(vehicle_id, max(v, 0.0))
         self.api.vehicle.moveToXY(
             vehicle_id, "", -1, float(fx), float(fy), float(sumo_angle_deg(theta_net)), keepRoute=3
@@ -291,18 +331,19 @@ class SumoBridge:
     def vehicle_ids(self) -> list[str]:
         return list(self.api.vehicle.getIDList())
 
-    def read(self, vehicle_id: str) -> VehicleState:
-        """The state of any vehicle in the merge frame (centre, heading, speed)."""
+    def read(self, vehicle_id: str, frame: MergeFrame | None = None) -> VehicleState:
+        """The state of any vehicle in the merge frame (centre, heading, speed); ``frame`` as in
+        :meth:`place`."""
+        frame = frame or self.frame
         veh = self.api.vehicle
         length = veh.getLength(vehicle_id)
         theta_net = float(net_heading_rad(veh.getAngle(vehicle_id)))
-        centre_net = centre_from_front(np.array(veh.getPosition(vehicle_id)), theta_net, length)
-        x, y = self.frame.to_merge(centre_net)
+        x, y, theta = poses_to_merge(frame, [veh.getPosition(vehicle_id)], [theta_net], [length])[0]
         return VehicleState(
             vehicle_id=vehicle_id,
             x_m=float(x),
             y_m=float(y),
-            heading_rad=float(self.frame.heading_to_merge(theta_net)),
+            heading_rad=float(theta),
             speed_mps=float(veh.getSpeed(vehicle_id)),
             accel_mps2=float(veh.getAcceleration(vehicle_id)),
             lane_index=int(veh.getLaneIndex(vehicle_id)),

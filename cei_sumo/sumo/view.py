@@ -310,8 +310,18 @@ class MergeView:
             own.discard(pid)
             self._style.pop(pid, None)
 
-    def draw_driver(self, owner: str, role: str, state, driver) -> None:
-        """Plan, belief and risk gauge of one CEI driver (merge frame, its vehicle at ``state``)."""
+    def draw_driver(self, owner: str, role: str, state, driver, frame=None) -> None:
+        """Plan, belief and risk gauge of one CEI driver (merge frame, its vehicle at ``state``).
+
+        ``frame``: the merge area the driver is in (default: the view's own), mapped to the network.
+        """
+        own_frame, self.frame = self.frame, (frame if frame is not None else self.frame)
+        try:
+            self._draw_driver(owner, role, state, driver)
+        finally:
+            self.frame = own_frame
+
+    def _draw_driver(self, owner: str, role: str, state, driver) -> None:
         drawn: set[str] = set()
         rgb = ROLE_COLOURS[role]
         plan = getattr(driver, "plan_states", None)
