@@ -25,8 +25,12 @@ is refused; so is a folder that another batch is writing (a lock on ``DIR/.lock`
 derived from the scenario's master seed, cell and repetition), never on the worker or the order
 in which runs finish; the summary is the same whatever the engine and number of workers, and
 after an interrupted and resumed batch — except the wall-clock timing columns, which are the
-columns whose name matches :data:`TIMING_COLUMNS` (``wall_time_s``, ``task_wall_s``, and the
-drivers' ``*solver_time*`` statistics).
+columns whose name matches :data:`TIMING_COLUMNS` (``wall_time_s``, ``task_wall_s``, the
+drivers' ``*solver_time*`` statistics, and a traffic run's ``wall_s``, ``steps_per_s``,
+``real_time_factor``, ``planner_build_s``).
+
+**Traffic studies** (:mod:`cei_sumo.traffic_study`, ``kind = "traffic"``) run the same way; a
+run's trace is its ``merges.parquet`` and its row its ``summary.json`` scalars.
 
 **Engines.** ``processes``: a ``spawn`` ProcessPoolExecutor of ``--workers`` processes (libsumo
 runs one simulation per process, SPEC section 9), reused across runs (so a per-process planner
@@ -70,7 +74,7 @@ import pandas as pd
 from . import __version__
 from .scenario import RunSpec, Scenario, load_scenario
 
-TIMING_COLUMNS = re.compile(r"wall|solver_time|build_time")
+TIMING_COLUMNS = re.compile(r"wall|solver_time|build_time|build_s|real_time_factor|steps_per_s")
 """Columns of the summary that hold wall-clock timings (machine-dependent, not deterministic)."""
 
 MANIFEST_FORMAT = "cei-sumo-batch/1"
@@ -334,8 +338,10 @@ def store_result(store: "ResultStore", params: dict, result: dict) -> dict:
 
 
 def _execute(task: dict) -> dict:
+    from . import traffic_study
     from .simulation import run
     from .sumo.network import read_merge_network
+    from .traffic import TrafficConfig
 
     t0 = time.perf_counter()
     with _RUN_LOCK:
@@ -343,6 +349,11 @@ def _execute(task: dict) -> dict:
             config = task["config"]
             if task.get("network_xml") is not None:
                 config = replace(config, network=_network_file(config.network, task["network_xml"]))
+            if isinstance(config, TrafficConfig):  # a traffic study's run (cei_sumo.traffic_study)
+                outcome, trace = traffic_study.execute(config)
+                outcome["cei_sumo_version"] = __version__
+                outcome["task_wall_s"] = time.perf_counter() - t0
+                return {"run_id": task["run_id"], "status": "ok", "outcome": outcome, "trace": trace}
             if config.network not in _FRAMES:
                 _FRAMES[config.network] = read_merge_network(config.network)
             result = run(config, frame=_FRAMES[config.network])

@@ -173,6 +173,10 @@ def load_scenario(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{shown}: TOML syntax error: {exc}") from None
     try:
+        from . import traffic_study
+
+        if traffic_study.is_traffic(data):
+            return traffic_study.build(path, data, text)
         return _build(path, data, text)
     except _Bad as exc:
         raise ScenarioError(f"{shown}: {exc.key}: {exc.message}") from None

@@ -112,7 +112,8 @@ class TrafficConfig:
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
-        unknown = set(dict(self.cei)) - {"max_others", "take_over_y_m", "perception_range_m", "seed"}
+        unknown = set(dict(self.cei)) - {"max_others", "take_over_y_m", "perception_range_m", "seed",
+                                         "merge_params", "through_params"}
         if unknown:
             raise ValueError(f"cei: unknown option(s) {sorted(unknown)} (expected max_others, take_over_y_m, "
                              "perception_range_m)")
@@ -258,6 +259,9 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
                 from .plugin import CEIPlugin
 
                 opts = dict(config.cei)
+                for role in ("merge_params", "through_params"):  # CEI drivers' parameters (frozen tables)
+                    if role in opts:
+                        opts[role] = _thaw(opts[role])
                 opts.setdefault("show", gui)  # sumo-gui: draw the CEI drivers' plans, beliefs and risk
                 t0 = time.perf_counter()
                 plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
@@ -302,6 +306,13 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
         merges.to_parquet(out / "merges.parquet", index=False)
     return summary | {"merge_rows": merges}
+
+
+def _thaw(value):
+    """A frozen table (sorted ``(key, value)`` tuples) back into a dict."""
+    if isinstance(value, tuple) and all(isinstance(x, tuple) and len(x) == 2 for x in value):
+        return {k: _thaw(v) for k, v in value}
+    return value
 
 
 def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
