@@ -3,7 +3,8 @@
 ``OUT/report.md`` (the paper's numbers next to ours, per-model tables, the figures embedded),
 ``OUT/report.json`` (every number, per model group), ``OUT/fig3_traces*.png``,
 ``OUT/fig4_velocity*.png`` (per model group), ``OUT/fig5_headway.png``, ``OUT/fig6_ttc.png``,
-``OUT/fig7_merging_first.png`` (groups side by side).
+``OUT/fig7_merging_first.png`` (groups side by side). A traffic study's folder gets its own
+report (:mod:`.traffic`: flow against the CEI share).
 """
 
 from __future__ import annotations
@@ -90,6 +91,20 @@ def build_report(folders: list[str | Path], out: str | Path | None = None,
             notes_text = Path(notes).read_text()
         except OSError as exc:
             raise ReportInputError(f"--notes {notes}: cannot read ({exc.strerror or exc})") from None
+    from . import traffic
+
+    kinds = [traffic.is_traffic_results(f) for f in folders]
+    if any(kinds):  # a traffic study (cei_sumo.traffic_study): flow against the CEI share
+        if not all(kinds):
+            raise ReportInputError(f"{folders[kinds.index(False)]}: not a traffic study like {folders[kinds.index(True)]}"
+                                   " (report traffic studies and run batches separately)")
+        out = Path(out) if out is not None else Path(folders[0]) / "report"
+        if out.exists() and not out.is_dir():
+            raise ReportInputError(f"--out {out}: exists and is not a folder")
+        md, figs, nums = traffic.build(folders, out)
+        if notes_text:
+            md.write_text(md.read_text() + "\n" + notes_text)
+        return Report(out=out, markdown=md, figures=figs, numbers=nums)
     results = load_results(folders)
     out = Path(out) if out is not None else results.folders[0] / "report"
     if out.exists() and not out.is_dir():
