@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -109,3 +110,30 @@ def test_tiny_traffic_batch_has_the_columns_and_is_the_same_on_1_and_2_workers(t
     proc = _cli("batch", str(f), "--out", str(tmp_path / "w2"), "--quiet")
     assert proc.returncode == 0 and "ran 0 run(s)" in proc.stdout
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "w2" / "summary.parquet")[keep], df[keep])
+    # the report: flow against the share, intervals over seeds
+    proc = _cli("report", str(tmp_path / "w2"))
+    assert proc.returncode == 0, proc.stderr
+    md = (tmp_path / "w2" / "report" / "report.md").read_text()
+    assert (tmp_path / "w2" / "report" / "traffic_vs_share.png").stat().st_size > 10_000
+    assert "| CEI share |" in md and "| 1 |" in md and "throughput (veh/h)" in md
+
+
+def test_report_numbers_pair_each_share_with_share_0_of_the_same_seed():
+    from cei_sumo.report.traffic import numbers
+
+    rng = np.random.default_rng(1)
+    rows = []
+    for seed in range(5):
+        level = rng.normal(2000, 300)  # arrival noise, common to both shares of a seed
+        for share, effect in ((0.0, 0.0), (1.0, -50.0)):
+            rows.append({"seed": seed, "cei_share": share, "group": "all runs", "real_time_factor": 1.0,
+                         "throughput_veh_per_h": level + effect + rng.normal(0, 5), "mean_delay_s": 1.0,
+                         "ramp_mean_delay_s": 2.0, "mean_speed_mps": 25.0, "cei_vehicles": 3, "cei_merges": 3,
+                         "cei_collisions": 0, "sumo_collisions": 0, "teleports": 0})
+    df = pd.DataFrame(rows)
+    e = numbers(df)["all runs"][1.0]
+    raw, paired = e["throughput_veh_per_h"], e["throughput_veh_per_h_minus_share0"]
+    diffs = df[df.cei_share == 1.0].throughput_veh_per_h.to_numpy() - df[df.cei_share == 0.0].throughput_veh_per_h.to_numpy()
+    assert paired["mean"] == pytest.approx(diffs.mean())
+    assert paired["low"] < -50 < paired["high"] and paired["high"] - paired["low"] < 0.1 * (raw["high"] - raw["low"])
+    assert e["cei_merges"] == 15 and raw["n"] == 5
