@@ -38,7 +38,10 @@ def is_traffic_results(folder: str | Path) -> bool:
         return False
     import pyarrow.parquet as pq
 
-    names = set(pq.read_schema(path).names)
+    try:
+        names = set(pq.read_schema(path).names)
+    except Exception:  # noqa: BLE001 - a damaged file: the run report's reader says so in one line
+        return False
     return {"throughput_veh_per_h", "cei_share"} <= names
 
 
