@@ -1,8 +1,9 @@
 """Run many: a scenario's runs on local worker processes or a Dask cluster, into a resumable
 results folder.
 
-``cei-sumo batch SCENARIO --out DIR [--workers N] [--engine processes|dask] [--scheduler ADDR]
-[--limit N]`` (see :func:`main`). The results folder::
+``cei-sumo batch SCENARIO [--out DIR] [--workers N] [--engine processes|dask] [--scheduler ADDR]
+[--limit N]`` (see :func:`main`; ``--out`` defaults to ``results/<scenario name>``). The results
+folder::
 
     DIR/scenario.toml            the scenario file, copied byte for byte
     DIR/manifest.json            scenario hash, package/SUMO/Python versions, one record per batch
@@ -596,6 +597,8 @@ def main(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.workers is not None and args.workers < 1:
         raise BatchError(f"--workers: expected an integer >= 1, got {args.workers}")
+    if args.out is None:  # the scenario's own folder under ./results (git-ignored)
+        args.out = str(Path("results") / re.sub(r"[^A-Za-z0-9._-]+", "-", scenario.name))
     report = run_batch(scenario, args.out, workers=args.workers, engine=args.engine,
                        scheduler=args.scheduler, limit=args.limit, progress=not getattr(args, "quiet", False))
     done = int((report.summary["status"] == "ok").sum()) if len(report.summary) else 0

@@ -270,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("batch", help="run a scenario file's experiment")
     b.add_argument("scenario", help="scenario TOML file, or a packaged scenario's name (paper, smoke ...)")
-    b.add_argument("--out", required=True, help="results folder (re-run to resume)")
+    b.add_argument("--out", default=None, help="results folder (re-run to resume; default: results/<scenario name>)")
     b.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     b.add_argument("--engine", choices=["processes", "dask"], default="processes")
     b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")

@@ -137,3 +137,12 @@ def test_report_numbers_pair_each_share_with_share_0_of_the_same_seed():
     assert paired["mean"] == pytest.approx(diffs.mean())
     assert paired["low"] < -50 < paired["high"] and paired["high"] - paired["low"] < 0.1 * (raw["high"] - raw["low"])
     assert e["cei_merges"] == 15 and raw["n"] == 5
+
+
+@pytest.mark.sumo
+def test_the_study_with_limit_2_gives_two_rows_without_out(tmp_path):
+    proc = _cli("batch", str(ROOT / "scenarios" / "traffic-study.toml"), "--limit", "2", "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    df = pd.read_parquet(tmp_path / "results" / "traffic-study" / "summary.parquet")
+    assert len(df) == 2 and set(COLUMNS) <= set(df.columns) and (df["status"] == "ok").all()
+    assert list(df["cei_share"]) == [0.0, 0.0] and df["seed"].nunique() == 2
