@@ -129,14 +129,15 @@ def test_report_numbers_pair_each_share_with_share_0_of_the_same_seed():
             rows.append({"seed": seed, "cei_share": share, "group": "all runs", "real_time_factor": 1.0,
                          "throughput_veh_per_h": level + effect + rng.normal(0, 5), "mean_delay_s": 1.0,
                          "ramp_mean_delay_s": 2.0, "mean_speed_mps": 25.0, "cei_vehicles": 3, "cei_merges": 3,
-                         "cei_collisions": 0, "sumo_collisions": 0, "teleports": 0})
+                         "cei_collisions": 0, "sumo_collisions": 0, "teleports": 0,
+                         "duration_s": 100.0, "wall_s": 50.0, "steps": 5000})
     df = pd.DataFrame(rows)
     e = numbers(df)["all runs"][1.0]
     raw, paired = e["throughput_veh_per_h"], e["throughput_veh_per_h_minus_share0"]
     diffs = df[df.cei_share == 1.0].throughput_veh_per_h.to_numpy() - df[df.cei_share == 0.0].throughput_veh_per_h.to_numpy()
     assert paired["mean"] == pytest.approx(diffs.mean())
     assert paired["low"] < -50 < paired["high"] and paired["high"] - paired["low"] < 0.1 * (raw["high"] - raw["low"])
-    assert e["cei_merges"] == 15 and raw["n"] == 5
+    assert e["cei_merges"] == 15 and raw["n"] == 5 and e["real_time_factor_pooled"] == pytest.approx(2.0)
 
 
 @pytest.mark.sumo

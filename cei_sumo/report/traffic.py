@@ -8,8 +8,8 @@ against the share of CEI-driven ramp vehicles, as means with 95 % t intervals ov
 and the seed). Because runs that differ only in the share share their seed (common random
 numbers), the report also gives the paired difference to share 0 (same group, same seed) with
 its 95 % interval: the share's effect without the arrival noise. Safety and speed columns
-(CEI merges and collisions, SUMO collisions, teleports, real-time factor) are summed or averaged
-per share.
+(CEI merges and collisions, SUMO collisions, teleports) are summed per share; the real-time
+factor and steps/s are pooled (total simulated / total wall time).
 """
 
 from __future__ import annotations
@@ -83,8 +83,11 @@ def numbers(runs: pd.DataFrame) -> dict:
                     entry[f"{col}_minus_share0"] = {"mean": m, "low": lo, "high": hi, "n": n}
             for col in COUNTS:
                 entry[col] = int(s[col].fillna(0).sum()) if col in s else 0
-            entry["real_time_factor_mean"] = float(s["real_time_factor"].mean())
-            entry["steps_per_s_mean"] = float(s["steps_per_s"].mean()) if "steps_per_s" in s else math.nan
+            # pooled over the runs (simulated / wall time), not a mean of ratios that fast runs dominate
+            wall = s["wall_s"].sum() if "wall_s" in s else math.nan
+            entry["real_time_factor_pooled"] = float(s["duration_s"].sum() / wall) if wall > 0 else math.nan
+            entry["steps_per_s_pooled"] = float(s["steps"].sum() / wall) if wall > 0 else math.nan
+            entry["real_time_factor_min"] = float(s["real_time_factor"].min())
             per_share[float(share)] = entry
         out[str(group)] = per_share
     return out
@@ -138,13 +141,15 @@ def markdown(nums: dict, runs: pd.DataFrame, fig: Path) -> str:
             if share != 0.0 and f"{METRICS[0][0]}_minus_share0" in e:
                 lines.append(f"| {share:g} | " + " | ".join(_ci(e[f"{c}_minus_share0"], f) for c, _, f in METRICS) + " |")
         lines += ["", "| CEI share | CEI vehicles | CEI merges | CEI collisions | SUMO collisions | teleports | "
-                      "real-time factor (mean) | steps/s (mean) |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+                      "real-time factor (pooled; slowest run) | steps/s (pooled) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
         for share, e in per_share.items():
             lines.append(f"| {share:g} | {e['cei_vehicles']} | {e['cei_merges']} | {e['cei_collisions']} | "
-                         f"{e['sumo_collisions']} | {e['teleports']} | {e['real_time_factor_mean']:.2f}× | "
-                         f"{e['steps_per_s_mean']:.0f} |")
+                         f"{e['sumo_collisions']} | {e['teleports']} | {e['real_time_factor_pooled']:.2f}× "
+                         f"({e['real_time_factor_min']:.2f}×) | {e['steps_per_s_pooled']:.0f} |")
         lines.append("")
-    lines.append("Real-time factors and steps/s are wall-clock measurements of the machine that ran the batch.")
+    lines.append("Real-time factors (simulated time / wall time, planner build excluded) and steps/s are pooled "
+                 "over the runs of a share; wall-clock measurements of the machine that ran the batch.")
     return "\n".join(lines) + "\n"
 
 
