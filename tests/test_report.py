@@ -127,6 +127,9 @@ def test_report_of_a_real_batch_has_the_figures_and_the_numbers(keep_lane, tmp_p
     # the keep-lane runs have one rho pair per run but every condition once: gap/dv fit is tiny
     assert "| initial gap effect on merging first |" in md
     assert "no CEI driver" in md
+    # a results folder outside the working directory is named, not given as a machine path
+    assert f"Results: `{keep_lane.name}`" in md and str(keep_lane) not in md
+    assert json.loads((rep / "report.json").read_text())["folders"] == [keep_lane.name]
 
 
 @pytest.mark.sumo

@@ -77,6 +77,17 @@ def _json_safe(value):
     return value
 
 
+def shown_folder(folder: str | Path) -> str:
+    """A results folder as a report names it: relative to the working directory when it lies
+    below it (a report made from the repository names ``analysis/results/...``), else by its
+    name only, so that a committed report carries no machine path."""
+    path = Path(folder).resolve()
+    try:
+        return path.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return path.name
+
+
 def build_report(folders: list[str | Path], out: str | Path | None = None,
                  notes: str | Path | None = None) -> Report:
     """Read ``folders`` (batch results), write the report into ``out`` (default
@@ -136,7 +147,7 @@ def build_report(folders: list[str | Path], out: str | Path | None = None,
     md = _markdown(results, numbers, first, written, missing, out, notes_text)
     (out / "report.md").write_text(md)
     (out / "report.json").write_text(json.dumps(_json_safe({
-        "folders": [str(f) for f in results.folders], "groups": numbers,
+        "folders": [shown_folder(f) for f in results.folders], "groups": numbers,
         "merging_first_per_condition": first.to_dict(orient="records")}), indent=1) + "\n")
     return Report(out=out, markdown=out / "report.md", figures=list(written.values()), numbers=numbers)
 
@@ -146,7 +157,7 @@ def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dic
     groups = results.groups
     runs = results.runs
     lines = ["# CEI merging: report", "",
-             "Results: " + ", ".join(f"`{f}`" for f in results.folders) + f" — {len(runs)} runs, "
+             "Results: " + ", ".join(f"`{shown_folder(f)}`" for f in results.folders) + f" — {len(runs)} runs, "
              f"{int((runs['status'] != 'ok').sum())} failed (excluded), model groups (merge controller / "
              f"through controller): " + ", ".join(f"`{g}`" for g in groups) + "."]
     pooled = pooled_grid_keys(results)
