@@ -120,30 +120,19 @@ class TrafficConfig:
 
 
 def load_traffic(path: str | Path) -> TrafficConfig:
-    """Parse a traffic scenario file (module docstring); relative networks are relative to it."""
+    """Parse a traffic scenario file (module docstring); relative networks are relative to it.
+
+    The keys are validated as a traffic study's cell is (:func:`cei_sumo.traffic_study.traffic_config`);
+    a bad one raises ``ValueError("<file>: <key>: <what was expected>, got <value>")``.
+    """
+    from .scenario import _Bad
+    from .traffic_study import traffic_config
+
     path = Path(path)
-    data = tomllib.loads(path.read_text())
-    known = {"network", "duration_s", "warmup_s", "seed", "lane_change_model", "flows", "vtype", "cei", "routes"}
-    unknown = set(data) - known
-    if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} (expected {sorted(known)})")
-    kw = {k: data[k] for k in ("duration_s", "warmup_s", "seed", "lane_change_model") if k in data}
-    if "network" in data:
-        kw["network"] = str(network_path(data["network"], path.parent))  # a packaged name or a path
-    flows = data.get("flows", {})
-    if "cei_every" in flows and "cei_share" in flows:
-        raise ValueError(f"{path}: flows: give cei_every or cei_share, not both")
-    for k in ("through_veh_per_h", "ramp_veh_per_h", "cei_every", "cei_share", "arrivals"):
-        if k in flows:
-            kw[k] = flows[k]
-    if "routes" in data:
-        kw["through_route"] = tuple(data["routes"].get("through", TrafficConfig.through_route))
-        kw["ramp_route"] = tuple(data["routes"].get("ramp", TrafficConfig.ramp_route))
-    kw["vtype"] = tuple(sorted(data.get("vtype", {"sigma": 0.5}).items()))
-    kw["cei"] = tuple(sorted(data.get("cei", {}).items()))
-    config = TrafficConfig(**kw)
-    config.validate()
-    return config
+    try:
+        return traffic_config(tomllib.loads(path.read_text()), path.parent)[0]
+    except _Bad as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float, arrivals: str = "even",

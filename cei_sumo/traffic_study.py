@@ -49,20 +49,32 @@ from pathlib import Path
 from typing import Any
 
 from .params import DriverParams, override
-from .scenario import (CELL_WIDTH, REP_WIDTH, Scenario, _Bad, _flatten_grid, _integer, _known, _labellers, _set_path,
+from .scenario import (CELL_WIDTH, REP_WIDTH, Scenario, _Bad, _flatten_grid, _integer, _known, _labellers, _number, _set_path,
                        _string, _table, content_hash, derive_seed)
 from .traffic import TrafficConfig
 
-TOP_KEYS = ("kind", "name", "description", "seed", "repetitions", "grid", "network", "duration_s", "warmup_s",
-            "lane_change_model", "flows", "vtype", "cei", "routes")
-FLOW_KEYS = ("through_veh_per_h", "ramp_veh_per_h", "cei_every", "cei_share", "arrivals")
+RUN_KEYS = ("seed", "network", "duration_s", "warmup_s", "lane_change_model", "flows", "vtype", "cei", "routes")
+"""The keys of one traffic run (``cei-sumo traffic FILE``, :func:`cei_sumo.traffic.load_traffic`)."""
+GRID_FORBIDDEN = ("kind", "name", "description", "repetitions", "grid")
+TOP_KEYS = GRID_FORBIDDEN + RUN_KEYS
+
+
+def _a_number(key: str, v: Any) -> Any:
+    """``v`` as written (an integer flow stays one in the summary), once checked to be a number."""
+    _number(key, v)
+    return v
+
+
+FLOW_PARSERS = {"through_veh_per_h": _a_number, "ramp_veh_per_h": _a_number,
+                "cei_every": lambda k, v: _integer(k, v, 0), "cei_share": _a_number, "arrivals": _string}
+"""Type check of each ``[flows]`` key (ranges: :meth:`TrafficConfig.validate`)."""
+FLOW_KEYS = tuple(FLOW_PARSERS)
 CEI_KEYS = ("max_others", "take_over_y_m", "perception_range_m", "merge", "through")
 ROUTE_KEYS = ("through", "ramp")
 SHARE_KEYS = ("flows.cei_share", "flows.cei_every")
 """Grid keys that choose which ramp vehicles are CEI: they do not enter a run's seed."""
 PARAMETER_COLUMN = {"cei": "cei_options", "vtype": "vtype_options"}
 """Summary column of a config field whose name the run's outcome also uses (``cei``: whether CEI drove)."""
-GRID_FORBIDDEN = ("kind", "name", "description", "repetitions", "grid")
 _FIELD_KEY = {"through_veh_per_h": "flows.through_veh_per_h", "ramp_veh_per_h": "flows.ramp_veh_per_h",
               "cei_every": "flows.cei_every", "cei_share": "flows.cei_share", "arrivals": "flows.arrivals"}
 
@@ -135,18 +147,16 @@ def _driver_overrides(key: str, table: Any) -> tuple:
 
 
 def traffic_config(data: dict, base_dir: Path) -> tuple[TrafficConfig, str]:
-    """One cell's full table -> a validated :class:`TrafficConfig` and the network's name."""
+    """One traffic run's table (:data:`RUN_KEYS`: a study's cell, or a ``cei-sumo traffic`` file)
+    -> a validated :class:`TrafficConfig` and the network's name; raises ``_Bad``."""
     from .resources import network_path
     from .sumo.baseline import validate_vtype
 
-    _known("", data, TOP_KEYS)
-    kw: dict = {}
+    _known("", data, RUN_KEYS)
+    kw: dict = {"seed": _integer("seed", data.get("seed", 0), 0)}
     for k in ("duration_s", "warmup_s"):
         if k in data:
-            v = data[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise _Bad(k, f"expected a number, got {v!r}")
-            kw[k] = float(v)
+            kw[k] = _number(k, data[k])  # ranges: TrafficConfig.validate
     if "lane_change_model" in data:
         kw["lane_change_model"] = _string("lane_change_model", data["lane_change_model"])
     name = _string("network", data.get("network", "onramp"))
@@ -158,7 +168,9 @@ def traffic_config(data: dict, base_dir: Path) -> tuple[TrafficConfig, str]:
     _known("flows", flows, FLOW_KEYS)
     if "cei_every" in flows and "cei_share" in flows:
         raise _Bad("flows.cei_share", f"give flows.cei_every or flows.cei_share, not both, got {flows['cei_share']!r}")
-    kw.update({k: flows[k] for k in FLOW_KEYS if k in flows})
+    for k, parse in FLOW_PARSERS.items():
+        if k in flows:
+            kw[k] = parse(f"flows.{k}", flows[k])
     routes = _table("routes", data.get("routes", {}))
     _known("routes", routes, ROUTE_KEYS)
     for role in ROUTE_KEYS:
@@ -203,7 +215,7 @@ def build(path: Path, data: dict, text: bytes) -> Scenario:
             raise _Bad(f"grid.{key}", "cannot be varied in a grid")
         if key.split(".")[0] not in TOP_KEYS:
             _known("grid", {key.split(".")[0]: None}, [k for k in TOP_KEYS if k not in GRID_FORBIDDEN])
-    base = {k: v for k, v in data.items() if k not in ("grid", "kind", "name", "description", "repetitions")}
+    base = {k: v for k, v in data.items() if k not in GRID_FORBIDDEN}
     traffic_config(base, path.parent)  # errors of the base scenario name its own keys
     labels = _labellers([k for k, _ in grid])
     conditions = _conditions(grid)
@@ -218,7 +230,6 @@ def build(path: Path, data: dict, text: bytes) -> Scenario:
             except _Bad as exc:
                 raise _Bad(f"grid.{key}[{i}]", exc.message) from None
         try:
-            cell_seed = _integer("seed", cell_data.get("seed", master), 0)
             config, network_name = traffic_config(cell_data, path.parent)
         except _Bad as exc:
             for (key, _), (i, value) in zip(grid, combo):
@@ -229,7 +240,7 @@ def build(path: Path, data: dict, text: bytes) -> Scenario:
         label = "_".join(lab(i, value) for lab, (i, value) in zip(labels, combo))
         stem = f"c{cell_index:0{cw}d}" + (f"_{label}" if label else "")
         for rep in range(reps):
-            run_config = replace(config, seed=derive_seed(cell_seed, conditions[cell_index], rep))
+            run_config = replace(config, seed=derive_seed(config.seed, conditions[cell_index], rep))
             runs.append(TrafficRunSpec(f"{stem}_r{rep:0{rw}d}", len(runs), cell_index, rep, conditions[cell_index],
                                        values, run_config, network_name))
     return Scenario(path=path, name=str(data.get("name", path.stem)), data=data, sha256=content_hash(data),

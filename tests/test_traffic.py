@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -73,3 +74,14 @@ def test_traffic_config_validates_arrivals_and_share():
     for kw, name in ((dict(arrivals="uniform"), "arrivals"), (dict(cei_share=1.2), "cei_share")):
         with pytest.raises(ValueError, match=name):
             TrafficConfig(**kw).validate()
+
+
+def test_traffic_file_is_validated_like_a_study_cell(tmp_path):
+    """``cei-sumo traffic FILE`` reads its keys through the study's validator: one message naming
+    the file, the key and the value (a string flow used to fail later with a TypeError)."""
+    for text, key in (('[flows]\nramp_veh_per_h = "x"', "flows.ramp_veh_per_h"), ("repetitions = 3", "repetitions"),
+                      ("[flows]\ncei_every = 2.5", "flows.cei_every")):
+        path = tmp_path / "t.toml"
+        path.write_text(text)
+        with pytest.raises(ValueError, match=rf"^{re.escape(str(path))}: {re.escape(key)}: "):
+            load_traffic(path)
