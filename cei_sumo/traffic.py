@@ -247,6 +247,8 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
             if use_cei and n_cei:
                 from .plugin import CEIPlugin
 
+                from .scenario import _thaw
+
                 opts = dict(config.cei)
                 for role in ("merge_params", "through_params"):  # CEI drivers' parameters (frozen tables)
                     if role in opts:
@@ -256,19 +258,8 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
                 plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
                 build_s = time.perf_counter() - t0
             counter = FlowCounter(frame.merge_edge_id)
-            pairs: dict = {}
-            departed = 0
             n_steps = int(round(config.duration_s / config.step_s))
-            t0 = time.perf_counter()
-            for _ in range(n_steps):
-                api.simulationStep()
-                t = api.simulation.getTime()
-                counter.update(api, t)
-                for c in api.simulation.getCollisions():
-                    pairs.setdefault((c.collider, c.victim), round(t, 2))
-                departed += api.simulation.getDepartedNumber()
-            wall = time.perf_counter() - t0
-            teleports = api.simulation.getStartingTeleportNumber()
+            stepped = _step(api, [counter], lambda steps: steps < n_steps)
             if plugin is not None:
                 plugin.detach()
         finally:
@@ -277,17 +268,7 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         "config": {k: (dict(v) if k in ("vtype", "cei") else v) for k, v in config.__dict__.items()},
         "cei": bool(use_cei and n_cei),
         "cei_vehicles": n_cei,
-        "vehicles_inserted": int(departed),
-        "vehicles_in_merge_area": len(counter.entered),
-        "steps": n_steps,
-        "wall_s": wall,
-        "steps_per_s": n_steps / wall,
-        "real_time_factor": config.duration_s / wall,
-        "planner_build_s": build_s,
-        "sumo_collisions": len(pairs),
-        "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in pairs.items()],
-        "teleports": int(teleports),
-        "merge_area_length_m": frame.merge_lane_length_m,
+        **stepped.summary(counter, frame.merge_lane_length_m, config.duration_s, build_s),
     }
     summary.update(counter.metrics(frame.merge_lane_length_m, config.warmup_s, config.duration_s, DESIRED_SPEED_MPS))
     merges = _merge_summary(summary, plugin)
@@ -297,11 +278,52 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
     return summary | {"merge_rows": merges}
 
 
-def _thaw(value):
-    """A frozen table (sorted ``(key, value)`` tuples) back into a dict."""
-    if isinstance(value, tuple) and all(isinstance(x, tuple) and len(x) == 2 for x in value):
-        return {k: _thaw(v) for k, v in value}
-    return value
+@dataclass(frozen=True)
+class _Stepped:
+    """What :func:`_step` saw of SUMO over a run."""
+
+    steps: int
+    wall_s: float
+    departed: int
+    collision_pairs: dict
+    """``(collider, victim) -> time (s)`` of SUMO's first report of each pair."""
+    teleports: int
+
+    def summary(self, counter: "FlowCounter", area_length_m: float, simulated_s: float, build_s: float) -> dict:
+        """The summary entries of a traffic run about SUMO and speed (``counter``: the first area's)."""
+        wall = self.wall_s
+        return {
+            "vehicles_inserted": int(self.departed),
+            "vehicles_in_merge_area": len(counter.entered),
+            "steps": self.steps,
+            "wall_s": wall,
+            "steps_per_s": self.steps / wall if wall > 0 else math.nan,
+            "real_time_factor": simulated_s / wall if wall > 0 else math.nan,
+            "planner_build_s": build_s,
+            "sumo_collisions": len(self.collision_pairs),
+            "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in self.collision_pairs.items()],
+            "teleports": int(self.teleports),
+            "merge_area_length_m": area_length_m,
+        }
+
+
+def _step(api, counters: list, more) -> _Stepped:
+    """Step SUMO while ``more(steps so far)``: flow counters updated, collisions and departures
+    counted, every step (one loop for :func:`run_traffic` and :func:`run_sumocfg`)."""
+    pairs: dict = {}
+    departed = steps = 0
+    t0 = time.perf_counter()
+    while more(steps):
+        api.simulationStep()
+        steps += 1
+        t = api.simulation.getTime()
+        for c in counters:
+            c.update(api, t)
+        for c in api.simulation.getCollisions():
+            pairs.setdefault((c.collider, c.victim), round(t, 2))
+        departed += api.simulation.getDepartedNumber()
+    wall = time.perf_counter() - t0
+    return _Stepped(steps, wall, departed, pairs, api.simulation.getStartingTeleportNumber())
 
 
 def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
@@ -346,26 +368,16 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
                         extra_args=["--collision.mingap-factor", "0"])
     bridge.start()
     api = bridge.api
-    plugin, build_s, pairs, departed, steps = None, 0.0, {}, 0, 0
+    plugin, build_s = None, 0.0
     counters = [FlowCounter(a.merge_edge_id) for a in areas]
     try:
         if use_cei:
             t0 = time.perf_counter()
             plugin = CEIPlugin(vtypes=[cei_vtype], share=cei_share, seed=seed).attach(api, listen=True)
             build_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        while api.simulation.getMinExpectedNumber() > 0 and (cfg.end_s is None or api.simulation.getTime() < cfg.end_s):
-            api.simulationStep()
-            steps += 1
-            t = api.simulation.getTime()
-            for c in counters:
-                c.update(api, t)
-            for c in api.simulation.getCollisions():
-                pairs.setdefault((c.collider, c.victim), round(t, 2))
-            departed += api.simulation.getDepartedNumber()
-        wall = time.perf_counter() - t0
-        sim_s = steps * STEP_S
-        teleports = api.simulation.getStartingTeleportNumber()
+        stepped = _step(api, counters, lambda steps: api.simulation.getMinExpectedNumber() > 0
+                        and (cfg.end_s is None or api.simulation.getTime() < cfg.end_s))
+        sim_s = stepped.steps * STEP_S
         if plugin is not None:
             plugin.detach()
     finally:
@@ -374,17 +386,7 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
         "config": {"sumocfg": str(cfg.path), "cei_vtype": cei_vtype, "cei_share": cei_share, "seed": seed},
         "cei": bool(plugin is not None),
         "cei_vehicles": len(plugin.selected) if plugin is not None else 0,
-        "vehicles_inserted": int(departed),
-        "vehicles_in_merge_area": len(counters[0].entered),
-        "steps": steps,
-        "wall_s": wall,
-        "steps_per_s": steps / wall if wall > 0 else math.nan,
-        "real_time_factor": sim_s / wall if wall > 0 else math.nan,
-        "planner_build_s": build_s,
-        "sumo_collisions": len(pairs),
-        "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in pairs.items()],
-        "teleports": int(teleports),
-        "merge_area_length_m": areas[0].merge_lane_length_m,
+        **stepped.summary(counters[0], areas[0].merge_lane_length_m, sim_s, build_s),
     }
     end_s = cfg.begin_s + sim_s
     warmup_s = cfg.begin_s
