@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from .metrics import time_to_collision_s as gap_ttc_s
+
 
 def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: float, k: int,
                   range_m: float, band_left_m: float | None = None) -> list[str]:
@@ -64,6 +66,6 @@ def time_to_collision_s(own_id: str, states: dict, half_lane_m: float) -> float:
         gap = front[1] - back[1] - 0.5 * (front[5] + back[5])
         closing = back[3] - front[3]
         if closing > 0.0:
-            ttc = max(gap, 0.0) / closing
+            ttc = float(gap_ttc_s(max(gap, 0.0), closing))
             best = ttc if not ttc >= best else best
     return float(best)
