@@ -8,9 +8,17 @@ folder::
     DIR/scenario.toml            the scenario file, copied byte for byte
     DIR/manifest.json            scenario hash, package/SUMO/Python versions, one record per batch
     DIR/runs/<run_id>.parquet    the run's trace (long table, simulation.run's columns)
-    DIR/runs/<run_id>.json       the run's summary row; written after the parquet: "done"
+    DIR/runs/<run_id>.ttc.parquet the TTC series after its lane crossing (0.1 s, 5 s; none: empty)
+    DIR/runs/<run_id>.json       the run's summary row; written after the parquet files: "done"
     DIR/runs/<run_id>.error.json a failed run: its parameters, the error and the traceback
     DIR/summary.parquet          one row per run (done or failed), sorted by run_id
+    DIR/ttc_after_crossing.parquet  the runs' TTC series, with run_id, sorted by run_id, sample
+
+``ttc_after_crossing.parquet`` (:func:`cei_sumo.metrics.ttc_series_after_crossing`) is small
+(about 50 rows per run that merged) and holds what the report's Fig. 6 needs, so a results
+folder can be committed without its traces; it is rebuilt with ``summary.parquet``. Infinite
+TTCs (not closing) are ``inf`` in it; in the JSON rows, ``ttc_2s_after_crossing_s`` is written
+``"inf"`` (:data:`cei_sumo.metrics.INFINITE_FIELDS`) and read back as a float.
 
 **Loss-free and resumable.** Every file is written to a temporary name in the same folder and
 moved into place with ``os.replace``, so a batch killed at any moment (even SIGKILL to the whole
@@ -73,6 +81,7 @@ from typing import Callable, Iterable
 import pandas as pd
 
 from . import __version__
+from .metrics import from_json
 from .scenario import RunSpec, Scenario, load_scenario
 
 TIMING_COLUMNS = re.compile(r"wall|solver_time|build_time|build_s|real_time_factor|steps_per_s")
@@ -137,6 +146,13 @@ class ResultStore:
     # paths
     def trace_path(self, run_id: str) -> Path:
         return self.runs / f"{run_id}.parquet"
+
+    def ttc_path(self, run_id: str) -> Path:
+        return self.runs / f"{run_id}.ttc.parquet"
+
+    @property
+    def ttc_summary_path(self) -> Path:
+        return self.root / "ttc_after_crossing.parquet"
 
     def row_path(self, run_id: str) -> Path:
         return self.runs / f"{run_id}.json"
@@ -228,9 +244,12 @@ class ResultStore:
     def is_done(self, run_id: str) -> bool:
         return self.row_path(run_id).exists()
 
-    def write_result(self, run_id: str, trace: pd.DataFrame, row: dict) -> None:
-        """The trace, then the summary row (the "done" mark), then drop an old failure record."""
+    def write_result(self, run_id: str, trace: pd.DataFrame, row: dict, ttc: pd.DataFrame | None = None) -> None:
+        """The trace and TTC series, then the summary row (the "done" mark), then drop an old
+        failure record."""
         write_parquet_atomic(trace, self.trace_path(run_id))
+        if ttc is not None:
+            write_parquet_atomic(ttc, self.ttc_path(run_id))
         write_json_atomic(self.row_path(run_id), row)
         self.error_path(run_id).unlink(missing_ok=True)
 
@@ -243,7 +262,7 @@ class ResultStore:
         for spec in sorted(specs, key=lambda s: s.run_id):
             for path in (self.row_path(spec.run_id), self.error_path(spec.run_id)):
                 if path.exists():
-                    row = json.loads(path.read_text())
+                    row = from_json(json.loads(path.read_text()))
                     row.pop("traceback", None)
                     out.append(row)
                     break
@@ -259,6 +278,22 @@ class ResultStore:
             timing = timing_columns(rest)
             df = df[[c for c in first if c in df.columns] + [c for c in rest if c not in timing] + timing]
         write_parquet_atomic(df, self.summary_path)
+        self.build_ttc_summary(scenario)
+        return df
+
+    def build_ttc_summary(self, scenario: Scenario) -> pd.DataFrame | None:
+        """Rebuild ``ttc_after_crossing.parquet`` from the per-run series of the done runs
+        (atomically) and return it; None (no file) when no done run has a series (a traffic study)."""
+        parts = []
+        for spec in sorted(scenario.runs, key=lambda s: s.run_id):
+            path = self.ttc_path(spec.run_id)
+            if self.is_done(spec.run_id) and path.exists():
+                part = pd.read_parquet(path)
+                parts.append(part.assign(run_id=spec.run_id)[["run_id", *part.columns]])
+        if not parts:
+            return None
+        df = pd.concat(parts, ignore_index=True)
+        write_parquet_atomic(df, self.ttc_summary_path)
         return df
 
 
@@ -310,7 +345,7 @@ def execute(task: dict) -> dict:
     ``task``: ``run_id``, ``config`` (RunConfig), ``network_xml`` (bytes of the network file or
     None), ``row`` (the run's parameter columns) and ``out`` (the results folder, or None).
     Returns ``run_id``, ``status`` (``"ok"``/``"failed"``), ``outcome`` (the scalar entries of the
-    run's summary) and ``trace`` (DataFrame), or ``error`` and ``traceback``; ``task_wall_s``.
+    run's summary), ``trace`` and ``ttc`` (DataFrames; ``ttc`` None for a traffic run), or ``error`` and ``traceback``; ``task_wall_s``.
     With ``out`` (local workers), the worker stores the result itself (:func:`store_result`:
     less work for the client process) and returns only ``run_id``, ``status``, ``error``,
     ``written = True``.
@@ -327,7 +362,7 @@ def store_result(store: "ResultStore", params: dict, result: dict) -> dict:
     row = {**params, "status": result["status"], "error": result.get("error")}
     if result["status"] == "ok":
         try:
-            store.write_result(result["run_id"], result["trace"], {**row, **result["outcome"]})
+            store.write_result(result["run_id"], result["trace"], {**row, **result["outcome"]}, result.get("ttc"))
             return result
         except (OSError, ValueError, TypeError) as exc:  # e.g. a trace column parquet cannot hold
             result = {**result, "status": "failed", "error": f"writing the result: {_one_line(exc)}",
@@ -364,7 +399,7 @@ def _execute(task: dict) -> dict:
     outcome = {k: v for k, v in result.summary.items() if k != "config" and _is_scalar(v)}
     outcome["cei_sumo_version"] = outcome.pop("version", __version__)
     outcome["task_wall_s"] = time.perf_counter() - t0
-    return {"run_id": task["run_id"], "status": "ok", "outcome": outcome, "trace": result.trace}
+    return {"run_id": task["run_id"], "status": "ok", "outcome": outcome, "trace": result.trace, "ttc": result.ttc}
 
 
 def _is_scalar(v) -> bool:

@@ -18,7 +18,19 @@ from .model.geometry import vehicles_collide
 from .params import TrackParams, VehicleParams
 
 TTC_WINDOW_S = 2.0
-"""Window after the lane crossing over which TTC is reported (paper Fig. 6), s."""
+"""Window after the lane crossing over which TTC is reported (paper Fig. 6), s; also the
+"2 s later" of ``ttc_2s_after_crossing_s`` and of the relaxation check."""
+
+TTC_SERIES_EVERY_S = 0.1
+"""Sampling interval of the stored TTC series after a crossing (:func:`ttc_series_after_crossing`), s."""
+
+TTC_SERIES_WINDOW_S = 5.0
+"""Length of the stored TTC series after a crossing, s (Fig. 6 shows its first :data:`TTC_WINDOW_S`)."""
+
+INFINITE_FIELDS = ("ttc_2s_after_crossing_s",)
+"""Outcome fields whose ``+inf`` (not closing) differs from null (no crossing). JSON has no
+infinity: the JSON files write it as the string ``"inf"`` (:func:`json_safe_outcome`,
+:func:`float_fields_from_json`). Older fields (``ttc_at_crossing_s``, ...) keep writing null."""
 
 THROUGH_SPEED_TOLERANCE_MPS = 0.5
 """The through vehicle *kept its speed* (paper IV-A: "> 700" of 900 runs) when its speed never
@@ -64,6 +76,8 @@ class Crossing:
     t_s: float
     y_merge_m: float
     y_through_m: float
+    v_merge_mps: float = math.nan
+    v_through_mps: float = math.nan
 
     @property
     def headway_m(self) -> float:
@@ -84,7 +98,8 @@ def last_crossing(merge: pd.DataFrame, through: pd.DataFrame, track: TrackParams
         a, b = frame[col].iloc[k], frame[col].iloc[k + 1]
         return float(a + w * (b - a))
 
-    return Crossing(k=k, w=w, t_s=at(merge, "t"), y_merge_m=at(merge, "y"), y_through_m=at(through, "y"))
+    return Crossing(k=k, w=w, t_s=at(merge, "t"), y_merge_m=at(merge, "y"), y_through_m=at(through, "y"),
+                    v_merge_mps=at(merge, "speed"), v_through_mps=at(through, "speed"))
 
 
 def _follower_ttc(merge: pd.DataFrame, through: pd.DataFrame, rows: slice, length_m: float) -> pd.DataFrame:
@@ -120,6 +135,80 @@ def ttc_after_crossing(trace: pd.DataFrame, track: TrackParams | None = None, ve
     after["step_after"] = np.arange(1, len(after) + 1)
     after["t_since_crossing_s"] = after["t"] - crossing.t_s
     return after[columns].reset_index(drop=True)
+
+
+def _sample_rows(merge: pd.DataFrame, crossing: Crossing, every_s: float, window_s: float) -> np.ndarray:
+    """Rows of the paired trace from the first sample after the crossing (``k + 1``), every
+    ``every_s`` (rounded to whole steps of the trace), up to ``window_s`` after it; those the
+    run reached."""
+    t = merge["t"].to_numpy()
+    step_s = float(t[crossing.k + 1] - t[crossing.k])
+    stride = max(1, int(round(every_s / step_s)))
+    n = int(round(window_s / (stride * step_s)))
+    rows = crossing.k + 1 + stride * np.arange(n + 1)
+    return rows[rows < len(t)]
+
+
+def ttc_series_after_crossing(trace: pd.DataFrame, track: TrackParams | None = None,
+                              vehicle: VehicleParams | None = None, every_s: float = TTC_SERIES_EVERY_S,
+                              window_s: float = TTC_SERIES_WINDOW_S) -> pd.DataFrame:
+    """The TTC series after the (last) lane crossing that a batch stores per run (Fig. 6).
+
+    Samples: the first one after the crossing (where ``ttc_at_crossing_s`` is taken), then every
+    ``every_s`` (whole steps of the trace) up to ``window_s`` later, as far as the run went.
+    Columns: ``sample`` (0, 1, …; sample ``j`` is ``j * every_s`` after sample 0, the same instants
+    for every run of one step length), ``t_since_crossing_s`` (from the interpolated crossing),
+    ``merge_behind`` (the merging vehicle is behind then), ``gap_m`` (bumper to bumper),
+    ``closing_speed_mps`` and ``ttc_s``: TTC of whichever vehicle is behind on the other
+    (:func:`time_to_collision_s`; ``inf`` when not closing). Either order of merging, so the
+    reader selects behind-merges by the run's ``merged_first``. Empty without a crossing.
+    """
+    track = track or TrackParams()
+    vehicle = vehicle or VehicleParams()
+    m, t = _pair(trace)
+    columns = ["sample", "t_since_crossing_s", "merge_behind", "gap_m", "closing_speed_mps", "ttc_s"]
+    crossing = last_crossing(m, t, track) if len(m) >= 2 else None
+    if crossing is None:
+        return pd.DataFrame({c: pd.Series(dtype=bool if c == "merge_behind" else "int64" if c == "sample"
+                                          else float) for c in columns})
+    rows = _sample_rows(m, crossing, every_s, window_s)
+    series = _follower_ttc(m, t, rows, vehicle.length_m)
+    series["sample"] = np.arange(len(series), dtype="int64")
+    series["t_since_crossing_s"] = series["t"] - crossing.t_s
+    series["merge_behind"] = m["y"].to_numpy()[rows] < t["y"].to_numpy()[rows]
+    return series[columns].reset_index(drop=True)
+
+
+def ttc_later(merge: pd.DataFrame, through: pd.DataFrame, crossing: Crossing, later_s: float,
+              length_m: float) -> float:
+    """TTC (whichever vehicle is behind, :func:`_follower_ttc`) ``later_s`` after the first sample
+    after the crossing, s: ``inf`` when not closing, NaN when the run ended before."""
+    rows = _sample_rows(merge, crossing, later_s, later_s)
+    if len(rows) < 2:
+        return math.nan
+    return float(_follower_ttc(merge, through, rows[-1:], length_m)["ttc_s"].iloc[0])
+
+
+def relaxed(ttc_at_crossing_s: float, ttc_later_s: float) -> bool:
+    """Relaxation after a behind-merge (paper IV-B, Fig. 6): TTC finite at the crossing, and
+    higher, or no longer closing (``inf``), :data:`TTC_WINDOW_S` later. A run that ended
+    before (NaN) did not show it."""
+    return bool(math.isfinite(ttc_at_crossing_s) and (ttc_later_s > ttc_at_crossing_s or ttc_later_s == math.inf))
+
+
+def json_value(key: str, value):
+    """An outcome value as a JSON file writes it: ``"inf"``/``"-inf"`` for an infinite value of
+    one of :data:`INFINITE_FIELDS`, null for any other NaN or infinity, else the value."""
+    if isinstance(value, float) and not math.isfinite(value):
+        if key in INFINITE_FIELDS and not math.isnan(value):
+            return "inf" if value > 0 else "-inf"
+        return None
+    return value
+
+
+def from_json(row: dict) -> dict:
+    """A JSON summary row with the infinite values of :data:`INFINITE_FIELDS` back as floats."""
+    return {k: float(v) if k in INFINITE_FIELDS and v in ("inf", "-inf") else v for k, v in row.items()}
 
 
 def first_collision_t_s(trace: pd.DataFrame, vehicle: VehicleParams | None = None) -> float:
@@ -172,6 +261,14 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
       closed at some sample of that window (if not, the TTCs are infinite, which the JSON row
       stores as null); ``ttc_min_s``: the minimum TTC of whichever vehicle is behind on the
       other, from the crossing to the end of the run, either order (NaN if never closing).
+    - ``merge_speed_at_crossing_mps``, ``through_speed_at_crossing_mps``: both speeds at the
+      crossing, interpolated like the headway (NaN without a crossing).
+    - ``ttc_2s_after_crossing_s``: TTC of whichever vehicle is behind on the other
+      :data:`TTC_WINDOW_S` after the sample of ``ttc_at_crossing_s`` (:func:`ttc_later`), either
+      order of merging: ``inf`` when not closing (JSON: ``"inf"``), NaN when there is no crossing
+      (or, rarely, when the run ended within those 2 s, e.g. by a collision).
+    - ``relaxed_after_crossing`` (behind-merges only, else None): :func:`relaxed` of
+      ``ttc_at_crossing_s`` and ``ttc_2s_after_crossing_s``; False when the run ended before.
     - ``collision_t_s``: the first sample with overlapping rectangles (NaN: none; the run's
       ``collision`` is the simulation's own check of the same thing).
     - :func:`through_speed_change`; ``through_min_speed_mps``, ``through_max_lateral_dev_m``,
@@ -193,6 +290,10 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
         "closing_after_crossing": None,
         "ttc_min_s": math.nan,
         "collision_t_s": first_collision_t_s(trace, vehicle),
+        "merge_speed_at_crossing_mps": math.nan,
+        "through_speed_at_crossing_mps": math.nan,
+        "ttc_2s_after_crossing_s": math.nan,
+        "relaxed_after_crossing": None,
     }
     if len(m) < 2:
         return out
@@ -212,6 +313,9 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
         y_at_crossing_m=crossing.y_merge_m,
         t_at_crossing_s=crossing.t_s,
         merged_before_end=bool(crossing.y_merge_m < track.merge_lane_length_m),
+        merge_speed_at_crossing_mps=crossing.v_merge_mps,
+        through_speed_at_crossing_mps=crossing.v_through_mps,
+        ttc_2s_after_crossing_s=ttc_later(m, t, crossing, TTC_WINDOW_S, vehicle.length_m),
     )
     after = _follower_ttc(m, t, slice(crossing.k + 1, None), vehicle.length_m)
     if len(after):
@@ -222,4 +326,5 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
         out["ttc_at_crossing_s"] = float(window["ttc_s"].iloc[0])
         out["ttc_min_after_crossing_s"] = float(window["ttc_s"].min())
         out["closing_after_crossing"] = bool((window["closing_speed_mps"] > 0).any())
+        out["relaxed_after_crossing"] = relaxed(out["ttc_at_crossing_s"], out["ttc_2s_after_crossing_s"])
     return out

@@ -34,7 +34,7 @@ import pandas as pd
 
 from . import __version__
 from .controller import ControlledVehicle, PairController
-from .metrics import outcome
+from .metrics import json_value, outcome, ttc_series_after_crossing
 from .model.geometry import vehicles_collide
 from .model.keep_lane import KeepLaneDriver
 from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, override
@@ -152,10 +152,12 @@ def _thaw(values: dict) -> dict:
 
 @dataclass
 class RunResult:
-    """A finished run: its trace (long table) and summary (parameters + outcome)."""
+    """A finished run: its trace (long table), summary (parameters + outcome) and the TTC series
+    after its lane crossing (:func:`cei_sumo.metrics.ttc_series_after_crossing`; a batch stores it)."""
 
     trace: pd.DataFrame
     summary: dict = field(default_factory=dict)
+    ttc: pd.DataFrame | None = None
 
     def write(self, out_dir: str | os.PathLike) -> None:
         """Write ``trace.parquet`` and ``summary.json`` atomically into ``out_dir``."""
@@ -175,13 +177,12 @@ def write_parquet_atomic(df: pd.DataFrame, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def _nan_to_none(value):
-    """JSON has no NaN: missing outcomes (e.g. no crossing) are written as null."""
+def _nan_to_none(value, key: str | None = None):
+    """JSON has no NaN: missing outcomes (e.g. no crossing) are written as null; the infinite
+    values of :data:`cei_sumo.metrics.INFINITE_FIELDS` as ``"inf"`` (:func:`cei_sumo.metrics.json_value`)."""
     if isinstance(value, dict):
-        return {k: _nan_to_none(v) for k, v in value.items()}
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+        return {k: _nan_to_none(v, k) for k, v in value.items()}
+    return json_value(key, value)
 
 
 def _json_default(value):
@@ -372,11 +373,12 @@ def _simulate(config: RunConfig, frame: MergeFrame, params: dict, drivers: dict,
         "wall_time_s": time.perf_counter() - wall0,
     }
     summary.update(outcome(trace, params["merge"].track, params["merge"].vehicle))
+    ttc = ttc_series_after_crossing(trace, params["merge"].track, params["merge"].vehicle)
     for role, driver in drivers.items():
         stats = getattr(driver, "summary", None)
         if stats is not None:
             summary.update({f"{role}_{k}": v for k, v in stats().items()})
-    return RunResult(trace=trace, summary=summary)
+    return RunResult(trace=trace, summary=summary, ttc=ttc)
 
 
 def _open_view(bridge: SumoBridge, frame: MergeFrame, view, vehicle):
