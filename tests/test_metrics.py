@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from cei_sumo.metrics import (THROUGH_SPEED_TOLERANCE_MPS, TTC_WINDOW_S, first_collision_t_s, outcome,
-                              through_speed_change, ttc_after_crossing)
+from cei_sumo.metrics import (INFINITE_FIELDS, THROUGH_SPEED_TOLERANCE_MPS, TTC_WINDOW_S, first_collision_t_s,
+                              from_json, json_value, outcome, through_speed_change, ttc_after_crossing,
+                              ttc_series_after_crossing)
 from cei_sumo.params import VehicleParams
 
 STEP_S = 0.02
@@ -147,3 +149,103 @@ def test_through_vehicle_speed_change_and_tolerance():
     assert yielded["through_speed_gain_mps"] == 0.0
     edge = through_speed_change(np.array([v0, v0 + THROUGH_SPEED_TOLERANCE_MPS]))
     assert edge["through_kept_speed"] is True
+
+
+# -- the relaxation fields (issue 14): speeds at the crossing, TTC 2 s later, relaxed ------------------
+
+
+def integrate(v: np.ndarray, y0: float) -> np.ndarray:
+    """Positions of a vehicle with per-step speeds ``v`` (explicit Euler, like a trace)."""
+    return y0 + np.concatenate([[0.0], np.cumsum(v[:-1]) * STEP_S])
+
+
+def test_a_behind_merge_that_closes_then_opens_relaxes():
+    # crosses at w = 0.5 between k = 99 and 100; 1 m/s faster than the through vehicle until
+    # 1 s after, then 1 m/s slower: TTC finite at the crossing, not closing 2 s later
+    n = 400
+    t = np.arange(n) * STEP_S
+    vm = np.where(np.arange(n) < 150, 21.0, 19.0)
+    tr = trace(t, lane_change(n, 100, 1), integrate(vm, 180.0), vm, 200 + 20 * t, 20.0)
+    out = outcome(tr)
+    assert out["merged_first"] is False
+    assert out["ttc_at_crossing_s"] == pytest.approx((20 - 100 * STEP_S - LENGTH_M) / 1.0)  # 13.6 s
+    assert out["ttc_2s_after_crossing_s"] == math.inf and out["relaxed_after_crossing"] is True
+    assert out["merge_speed_at_crossing_mps"] == 21.0 and out["through_speed_at_crossing_mps"] == 20.0
+    series = ttc_series_after_crossing(tr)
+    assert list(series["sample"][:3]) == [0, 1, 2] and len(series) == 51  # 0.1 s for 5 s
+    np.testing.assert_allclose(series["t_since_crossing_s"], 0.5 * STEP_S + 0.1 * np.arange(51), atol=1e-9)
+    assert series["merge_behind"].all()
+    assert series["ttc_s"].iloc[0] == out["ttc_at_crossing_s"] and series["ttc_s"].iloc[20] == math.inf
+    assert np.isfinite(series["ttc_s"].iloc[:10]).all() and np.isinf(series["ttc_s"].iloc[11:]).all()
+
+
+def test_a_behind_merge_that_keeps_closing_does_not_relax():
+    n = 220
+    t = np.arange(n) * STEP_S
+    tr = trace(t, lane_change(n, 100, 1), 190 + 21 * t, 21.0, 200 + 20 * t, 20.0)  # closing at 1 m/s
+    out = outcome(tr)
+    later = 10 - 1 * t[200] - LENGTH_M  # 2 s after the first sample after the crossing (k = 100)
+    assert out["ttc_2s_after_crossing_s"] == pytest.approx(later)  # 1.6 s < 3.6 s at the crossing
+    assert out["ttc_2s_after_crossing_s"] == out["ttc_min_after_crossing_s"] == ttc_after_crossing(tr)["ttc_s"].iloc[-1]
+    assert out["relaxed_after_crossing"] is False
+    # the stored series ends with the run: samples k = 100, 105, ..., 215 (k = 219 is the last)
+    series = ttc_series_after_crossing(tr)
+    assert len(series) == 24 and series["t_since_crossing_s"].iloc[-1] == pytest.approx(0.01 + 2.3)
+
+
+def test_a_behind_merge_not_closing_at_the_crossing_does_not_relax():
+    n = 300
+    t = np.arange(n) * STEP_S
+    out = outcome(trace(t, lane_change(n, 50, 1), 190 + 15 * t, 15.0, 200 + 27.8 * t, 27.8))
+    assert out["ttc_at_crossing_s"] == math.inf and out["ttc_2s_after_crossing_s"] == math.inf
+    assert out["relaxed_after_crossing"] is False
+
+
+def test_a_run_that_ends_within_2_s_of_the_crossing():
+    n = 150  # crossing at k = 99.5, the run ends 1 s later
+    t = np.arange(n) * STEP_S
+    out = outcome(trace(t, lane_change(n, 100, 1), 190 + 21 * t, 21.0, 200 + 20 * t, 20.0))
+    assert math.isfinite(out["ttc_at_crossing_s"]) and math.isnan(out["ttc_2s_after_crossing_s"])
+    assert out["relaxed_after_crossing"] is False  # relaxation not shown
+
+
+def test_speeds_at_the_crossing_are_interpolated_and_an_ahead_merge_has_no_relaxation():
+    # merge ahead and accelerating, the through vehicle 5 m/s faster and closing
+    n = 200
+    t = np.arange(n) * STEP_S
+    vm = 20.0 + 0.5 * t
+    x = np.maximum(3.5 - 0.1 * np.arange(n), 0.0)  # crosses 1.75 at k = 17.5
+    tr = trace(t, x, integrate(vm, 230.0), vm, 200 + 25 * t, 25.0)
+    out = outcome(tr)
+    assert out["merged_first"] is True and out["relaxed_after_crossing"] is None
+    assert out["merge_speed_at_crossing_mps"] == pytest.approx(20.0 + 0.5 * 17.5 * STEP_S)
+    assert out["through_speed_at_crossing_mps"] == 25.0
+    m = tr[tr["vehicle"] == "merge"].reset_index(drop=True)
+    k2 = 18 + 100  # 2 s after the first sample after the crossing
+    gap = m["y"][k2] - (200 + 25 * t[k2]) - LENGTH_M
+    assert out["ttc_2s_after_crossing_s"] == pytest.approx(gap / (25.0 - m["speed"][k2]))
+    series = ttc_series_after_crossing(tr)
+    assert not series["merge_behind"].any() and series["ttc_s"].iloc[20] == out["ttc_2s_after_crossing_s"]
+
+
+def test_no_crossing_gives_nulls_and_an_empty_series():
+    n = 100
+    t = np.arange(n) * STEP_S
+    tr = trace(t, 3.5, 200 + 20 * t, 20.0, 180 + 25 * t, 25.0)
+    out = outcome(tr)
+    for key in ("ttc_2s_after_crossing_s", "merge_speed_at_crossing_mps", "through_speed_at_crossing_mps"):
+        assert math.isnan(out[key]), key
+    assert out["relaxed_after_crossing"] is None
+    series = ttc_series_after_crossing(tr)
+    assert series.empty and list(series.columns) == ["sample", "t_since_crossing_s", "merge_behind", "gap_m",
+                                                     "closing_speed_mps", "ttc_s"]
+
+
+def test_infinite_ttc_is_a_string_in_json_and_null_stays_null():
+    row = {"ttc_2s_after_crossing_s": math.inf, "ttc_at_crossing_s": math.inf, "headway_at_crossing_m": math.nan}
+    encoded = {k: json_value(k, v) for k, v in row.items()}
+    assert encoded == {"ttc_2s_after_crossing_s": "inf", "ttc_at_crossing_s": None, "headway_at_crossing_m": None}
+    assert json_value("ttc_2s_after_crossing_s", math.nan) is None
+    back = from_json(json.loads(json.dumps(encoded, allow_nan=False)))
+    assert back["ttc_2s_after_crossing_s"] == math.inf and back["ttc_at_crossing_s"] is None
+    assert INFINITE_FIELDS == ("ttc_2s_after_crossing_s",)

@@ -196,3 +196,64 @@ def test_write_of_a_run_without_merge_has_nulls_not_nan(tmp_path):
     assert summary["merged"] is False and summary["headway_at_crossing_m"] is None
     assert summary["duration_s"] == pytest.approx(1.0)
     assert len(pd.read_parquet(tmp_path / "trace.parquet")) == 2 * (int(round(1.0 / STEP_S)) + 1)
+
+
+# -- the relaxation fields (issue 14) --------------------------------------------------------------
+
+
+def at_crossing(result, column: str, role: str) -> float:
+    """``column`` of ``role`` interpolated to the crossing, from the trace (as check_crossing)."""
+    m, v = vehicle(result.trace, "merge"), vehicle(result.trace, role)
+    x = m["x"].to_numpy()
+    k = int(np.flatnonzero((x[:-1] >= LW / 2) & (x[1:] < LW / 2))[-1])
+    w = (x[k] - LW / 2) / (x[k] - x[k + 1])
+    return float(v[column][k] + w * (v[column][k + 1] - v[column][k]))
+
+
+def follower_ttc_from_trace(result, k: int) -> float:
+    m, t = vehicle(result.trace, "merge"), vehicle(result.trace, "through")
+    behind_m = m["y"][k] < t["y"][k]
+    gap = abs(m["y"][k] - t["y"][k]) - 4.4
+    closing = (m["speed"][k] - t["speed"][k]) if behind_m else (t["speed"][k] - m["speed"][k])
+    return gap / closing if closing > 0 else math.inf
+
+
+def test_behind_merge_speeds_at_the_crossing_and_no_relaxation_when_never_closing(behind, tmp_path):
+    s = behind.summary
+    assert s["merged_first"] is False
+    assert s["merge_speed_at_crossing_mps"] == pytest.approx(at_crossing(behind, "speed", "merge"), abs=1e-12)
+    assert s["through_speed_at_crossing_mps"] == pytest.approx(at_crossing(behind, "speed", "through"), abs=1e-12)
+    assert s["merge_speed_at_crossing_mps"] < s["through_speed_at_crossing_mps"]  # 30 km/h slower: opening
+    assert s["ttc_at_crossing_s"] == math.inf and s["ttc_2s_after_crossing_s"] == math.inf
+    assert s["relaxed_after_crossing"] is False
+    # summary.json: strict JSON, +inf 2 s later as "inf" (null means: no crossing)
+    behind.write(tmp_path)
+    written = strict_json((tmp_path / "summary.json").read_text())
+    assert written["ttc_2s_after_crossing_s"] == "inf" and written["relaxed_after_crossing"] is False
+    assert written["merge_speed_at_crossing_mps"] == pytest.approx(s["merge_speed_at_crossing_mps"])
+    # the TTC series: 0.1 s apart from the first sample after the crossing, all opening
+    series = behind.ttc
+    assert len(series) == 51 and series["merge_behind"].all() and np.isinf(series["ttc_s"]).all()
+    assert np.diff(series["t_since_crossing_s"]) == pytest.approx(0.1)
+
+
+@pytest.fixture(scope="module")
+def closing_ahead():
+    # the merging vehicle 10 km/h slower changes lane 40 m ahead: the through vehicle closes in
+    return run(RunConfig(**dict(AHEAD, dv_kmh=10.0)))
+
+
+def test_finite_ttc_2s_after_the_crossing_matches_the_trace(closing_ahead):
+    s, series = closing_ahead.summary, closing_ahead.ttc
+    assert s["merged_first"] is True and s["relaxed_after_crossing"] is None  # relaxation: behind-merges only
+    m = vehicle(closing_ahead.trace, "merge")
+    x = m["x"].to_numpy()
+    k = int(np.flatnonzero((x[:-1] >= LW / 2) & (x[1:] < LW / 2))[-1])
+    later = k + 1 + int(round(2.0 / STEP_S))
+    assert m["t"][later] - s["t_at_crossing_s"] == pytest.approx(2.0, abs=STEP_S)
+    expected = follower_ttc_from_trace(closing_ahead, later)
+    assert math.isfinite(expected) and s["ttc_2s_after_crossing_s"] == pytest.approx(expected, rel=1e-12)
+    assert series["ttc_s"].iloc[20] == pytest.approx(expected, rel=1e-12)
+    assert series["ttc_s"].iloc[0] == pytest.approx(follower_ttc_from_trace(closing_ahead, k + 1), rel=1e-12)
+    assert not series["merge_behind"].any()
+    assert s["merge_speed_at_crossing_mps"] == pytest.approx(27.8 - 10 / 3.6, abs=0.05)
