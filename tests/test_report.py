@@ -170,7 +170,8 @@ def test_regressions_match_statsmodels(tmp_path):
     assert f"b = {kin.params['gap_m']:+.3f}" in md and f"b = {kin.params['dv_kmh']:+.3f}" in md
     assert kin.params["gap_m"] > 0 and kin.pvalues["gap_m"] < 0.01
     assert "agrees in sign and significance" in md
-    assert "left out of Figs. 3, 4 and 6" in md  # no traces in a constructed folder: said, not a crash
+    # no traces and no TTC series in a constructed folder: said, not a crash
+    assert "left out of Figs. 3 and 4" in md and "left out of Fig. 6" in md
 
 
 def test_perfect_separation_and_single_condition_are_reported(tmp_path):
@@ -221,3 +222,81 @@ def test_unreadable_notes_are_one_line_naming_the_file(keep_lane, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "--notes" in lines[0] and "nope.md" in lines[0], proc.stderr
     assert not (tmp_path / "rep" / "report.md").exists()
+
+
+# -- relaxation (issue 14): the new summary fields, Fig. 6 from the stored TTC series ----------------
+
+
+@pytest.mark.sumo
+def test_relaxation_share_and_crossing_means_per_condition(keep_lane, tmp_path):
+    report = build_report([keep_lane], tmp_path / "rep")
+    s = pd.read_parquet(keep_lane / "summary.parquet")
+    for col in ("ttc_2s_after_crossing_s", "relaxed_after_crossing", "merge_speed_at_crossing_mps",
+                "through_speed_at_crossing_mps"):
+        assert col in s.columns, col
+    merged = s[s["merged"].fillna(False).astype(bool)]
+    behind = merged[~merged["merged_first"].astype(bool)]
+    ahead = merged[merged["merged_first"].astype(bool)]
+    # the keep-lane behind-merge is 40 km/h slower: never closing, +inf 2 s later, not relaxed
+    assert np.isposinf(behind["ttc_2s_after_crossing_s"]).all() and not behind["relaxed_after_crossing"].any()
+    assert ahead["relaxed_after_crossing"].isna().all() and s["merge_speed_at_crossing_mps"].notna().sum() == 3
+    relax = json.loads((tmp_path / "rep" / "report.json").read_text())["relaxation_per_condition"]
+    assert [(r["gap_m"], r["dv_kmh"]) for r in relax] == [(20, 0), (20, 40), (40, 0), (40, 40)]
+    by_cell = {(r["gap_m"], r["dv_kmh"]): r for r in relax}
+    for (gap, dv), cell in s.groupby(["gap_m", "dv_kmh"]):
+        r = by_cell[(gap, dv)]
+        cb = cell[cell["merged"].fillna(False).astype(bool) & (cell["merged_first"] == False)]  # noqa: E712
+        assert r["behind_merges"] == len(cb) and r["relaxed_behind"]["k"] == int(cb["relaxed_after_crossing"].sum())
+        assert r["judged"] is False  # fewer than 10 behind-merges
+        ca = cell[cell["merged_first"] == True]  # noqa: E712
+        if len(ca):
+            assert r["merge_speed_at_crossing_ahead_mps"]["mean"] == pytest.approx(ca["merge_speed_at_crossing_mps"].mean())
+            assert r["ttc_2s_after_crossing_ahead_s"]["not_closing"] == int(np.isposinf(ca["ttc_2s_after_crossing_s"]).sum())
+    g = report.numbers["keep-lane / keep-lane"]["relaxation"]
+    assert g["behind_merges"] == 1 and g["relaxed_behind"]["k"] == 0 and g["conditions_judged"] == 0
+    assert g["merge_speed_at_crossing_behind_mps"]["mean"] == pytest.approx(behind["merge_speed_at_crossing_mps"].iloc[0])
+    md = report.markdown.read_text()
+    assert "## Relaxation after behind-merges" in md and "Relaxation holds in 0 of the 0 judged conditions." in md
+    assert "| gap 20 m, dv 40 km/h | 1 | 0/1 = 0.00" in md or "| gap 40 m, dv 40 km/h | 1 | 0/1 = 0.00" in md
+    assert "| relaxation after behind-merges |" in md and "lacks the fields" not in md
+
+
+@pytest.mark.sumo
+def test_fig6_comes_from_the_stored_ttc_series_without_traces(keep_lane, tmp_path):
+    from cei_sumo.report.data import load_results
+
+    stored = pd.read_parquet(keep_lane / "ttc_after_crossing.parquet")
+    assert set(stored["run_id"]) == set(pd.read_parquet(keep_lane / "summary.parquet").query("merged == True")["run_id"])
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for name in ("summary.parquet", "ttc_after_crossing.parquet"):
+        (bare / name).write_bytes((keep_lane / name).read_bytes())
+    from_traces, _ = load_results([keep_lane]).behind_ttc()  # keep_lane has traces and the file: uses the file
+    without_file = tmp_path / "traces_only"
+    (without_file / "runs").mkdir(parents=True)
+    (without_file / "summary.parquet").write_bytes((keep_lane / "summary.parquet").read_bytes())
+    for trace in (keep_lane / "runs").glob("*.parquet"):
+        if not trace.name.endswith(".ttc.parquet"):
+            (without_file / "runs" / trace.name).write_bytes(trace.read_bytes())
+    computed, none_computed = load_results([without_file]).behind_ttc()
+    read, none_read = load_results([bare]).behind_ttc()
+    assert none_computed == none_read == 0 and len(read) == 21  # one behind-merge, samples 0..20 (2 s)
+    cols = ["sample", "t_since_crossing_s", "ttc_s", "run_id", "gap_m", "dv_kmh"]
+    pd.testing.assert_frame_equal(read[cols], computed[cols], check_dtype=False)
+    pd.testing.assert_frame_equal(read[cols], from_traces[cols], check_dtype=False)
+    report = build_report([bare], tmp_path / "rep")
+    md = report.markdown.read_text()
+    assert "left out of Figs. 3 and 4" in md and "left out of Fig. 6" not in md
+    assert (tmp_path / "rep" / "fig6_ttc.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_summary_without_the_relaxation_fields_says_so_in_one_sentence(tmp_path):
+    rows = synthetic_summary(4, 4, lambda gap, dv, rm, rt, rng: gap >= 30)
+    report = build_report([constructed(tmp_path / "old", rows)], tmp_path / "rep")
+    md = report.markdown.read_text()
+    section = md[md.index("## Relaxation after behind-merges"):md.index("## Figures")].strip().splitlines()
+    assert len([line for line in section[1:] if line.strip()]) == 1
+    assert "lacks the fields `merge_speed_at_crossing_mps`, `relaxed_after_crossing`" in section[2]
+    assert "not in this summary — cannot compare" in md
+    assert report.numbers["cei / cei"]["relaxation"] is None
+    assert json.loads((tmp_path / "rep" / "report.json").read_text())["relaxation_per_condition"] is None

@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrics import TTC_WINDOW_S, ttc_after_crossing
+from ..metrics import TTC_WINDOW_S, ttc_series_after_crossing
 from ..params import TrackParams
 from . import figures
-from .data import Results, ReportInputError, load_results, pooled_grid_keys
-from .markdown import PAPER_HEADWAY_M, comparison_tables, paper_table
-from .numbers import group_numbers, merging_first_table
+from .data import TTC_SERIES_FILE, Results, ReportInputError, load_results, pooled_grid_keys
+from .markdown import PAPER_HEADWAY_M, comparison_tables, paper_table, relaxation_section
+from .numbers import group_numbers, merging_first_table, relaxation_table
 
 PLOT_EVERY = 5
 """Plot every 5th sample of a trace (10 Hz at the paper's 50 Hz)."""
@@ -43,12 +43,14 @@ def _slug(group: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "-", group).strip("-").lower()
 
 
-def _traces(results: Results) -> tuple[dict[str, list], pd.DataFrame, int]:
-    """Plot traces per group (keyed also by condition) and the TTC series of behind-merges."""
+def _traces(results: Results) -> tuple[dict[str, list], pd.DataFrame, int, int]:
+    """Plot traces per group (keyed also by condition), the TTC series of behind-merges
+    (:meth:`Results.behind_ttc`), the number of ok runs without a trace and of behind-merges
+    without a TTC series."""
     per_group: dict[str, list] = {}
-    ttc_parts = []
+    computed = {}
     missing = 0
-    for _, row in results.ok.iterrows():
+    for index, row in results.ok.iterrows():
         trace = results.trace(row)
         if trace is None:
             missing += 1
@@ -56,13 +58,9 @@ def _traces(results: Results) -> tuple[dict[str, list], pd.DataFrame, int]:
         small = trace[trace.groupby("vehicle").cumcount() % PLOT_EVERY == 0]
         per_group.setdefault(row["group"], []).append(((row["gap_m"], row["dv_kmh"]), small))
         if bool(row["merged"]) and not pd.isna(row["merged_first"]) and not bool(row["merged_first"]):
-            series = ttc_after_crossing(trace)
-            if len(series):
-                ttc_parts.append(series.assign(run_id=row["run_id"], group=row["group"], gap_m=row["gap_m"],
-                                               dv_kmh=row["dv_kmh"]))
-    ttc = pd.concat(ttc_parts, ignore_index=True) if ttc_parts else pd.DataFrame(
-        columns=["step_after", "t_since_crossing_s", "ttc_s", "run_id", "group", "gap_m", "dv_kmh"])
-    return per_group, ttc, missing
+            computed[index] = ttc_series_after_crossing(trace)
+    ttc, without_ttc = results.behind_ttc(computed)
+    return per_group, ttc, missing, without_ttc
 
 
 def _json_safe(value):
@@ -124,9 +122,11 @@ def build_report(folders: list[str | Path], out: str | Path | None = None,
     groups = results.groups
     gaps, dvs = results.conditions()
     merge_end = TrackParams().merge_lane_length_m
-    numbers = {g: group_numbers(results.runs[results.runs["group"] == g]) for g in groups}
+    relaxation = results.has_relaxation_fields
+    numbers = {g: group_numbers(results.runs[results.runs["group"] == g], relaxation) for g in groups}
     first = merging_first_table(results.runs)
-    per_group, ttc, missing = _traces(results)
+    relax = relaxation_table(results.runs) if relaxation else None
+    per_group, ttc, missing, without_ttc = _traces(results)
 
     written: dict[str, Path] = {}
     for g in groups:
@@ -141,19 +141,22 @@ def build_report(folders: list[str | Path], out: str | Path | None = None,
                                                                    out / f"fig4_velocity{suffix}.png")
     written["fig5"] = figures.fig5_headway(results.ok, groups, tuple(PAPER_HEADWAY_M.values()),
                                            out / "fig5_headway.png")
-    written["fig6"] = figures.fig6_ttc(ttc, groups, gaps, dvs, out / "fig6_ttc.png")
+    relaxed = {(r["group"], r["gap_m"], r["dv_kmh"]): (r["relaxed_behind"]["k"], r["behind_merges"])
+               for r in relax} if relax is not None else None
+    written["fig6"] = figures.fig6_ttc(ttc, groups, gaps, dvs, out / "fig6_ttc.png", relaxed)
     written["fig7"] = figures.fig7_merging_first(first, groups, out / "fig7_merging_first.png")
 
-    md = _markdown(results, numbers, first, written, missing, out, notes_text)
+    md = _markdown(results, numbers, first, written, missing, out, notes_text, relax, without_ttc)
     (out / "report.md").write_text(md)
     (out / "report.json").write_text(json.dumps(_json_safe({
         "folders": [shown_folder(f) for f in results.folders], "groups": numbers,
-        "merging_first_per_condition": first.to_dict(orient="records")}), indent=1) + "\n")
+        "merging_first_per_condition": first.to_dict(orient="records"),
+        "relaxation_per_condition": relax}), indent=1) + "\n")
     return Report(out=out, markdown=out / "report.md", figures=list(written.values()), numbers=numbers)
 
 
 def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dict[str, Path], missing: int,
-              out: Path, notes: str | None = None) -> str:
+              out: Path, notes: str | None = None, relax: list[dict] | None = None, without_ttc: int = 0) -> str:
     groups = results.groups
     runs = results.runs
     lines = ["# CEI merging: report", "",
@@ -164,7 +167,10 @@ def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dic
     if pooled:
         lines.append(f"Pooled within each condition over the grid keys {', '.join(pooled)}.")
     if missing:
-        lines.append(f"{missing} ok run(s) have no readable trace: left out of Figs. 3, 4 and 6.")
+        lines.append(f"{missing} ok run(s) have no readable trace: left out of Figs. 3 and 4.")
+    if without_ttc:
+        lines.append(f"{without_ttc} behind-merge(s) have neither a stored TTC series ({TTC_SERIES_FILE}) nor a "
+                     f"readable trace: left out of Fig. 6.")
     lines += ["", "## The paper's numbers and ours", "",
               "Paper: Siebinga et al., IV 2025, section IV (SPEC §8). Logistic regressions of `merged_first` on "
               "the runs that merged (statsmodels Logit with intercept). **Predictor coding:** initial gap "
@@ -184,13 +190,17 @@ def _markdown(results: Results, numbers: dict, first: pd.DataFrame, written: dic
     lines += ["", f"TTC: bumper-to-bumper gap over closing speed; infinite (left out of means) while the gap "
               f"opens; 'behind-merges closing' counts those whose gap closes at some instant of the "
               f"{TTC_WINDOW_S:g} s after the crossing. The through vehicle keeps its speed when it never leaves "
-              f"its initial speed ± the tolerance.", "", "## Figures", ""]
+              f"its initial speed ± the tolerance.", ""]
+    lines += relaxation_section(results, relax)
+    lines += ["", "## Figures", ""]
     captions = {
         "fig3": "Fig. 3: lateral position and speed of both vehicles (orange merging, blue through) along the road, "
                 "every ok run; grey: the end of the merge lane.",
         "fig4": "Fig. 4: speed along the road per condition (rows: initial gap, columns: dv).",
         "fig5": "Fig. 5: headway at the lane crossing by who went first; solid lines our means, dotted the paper's.",
-        "fig6": "Fig. 6: TTC over the 2 s after behind-merges, mean and 95 % interval over the closing runs.",
+        "fig6": "Fig. 6: TTC over the 2 s after behind-merges (every 0.1 s from the first sample after the "
+                "crossing), mean and 95 % interval over the runs closing at that instant; per panel: behind-merges "
+                "closing at some instant / all, and relaxed / all.",
         "fig7": "Fig. 7: proportion of runs with the merging vehicle first, 95 % Wilson intervals.",
     }
     for key, path in written.items():

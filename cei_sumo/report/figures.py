@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..metrics import TTC_WINDOW_S
 from .stats import mean_interval, wilson_interval
 
 MERGE_COLOUR = "tab:orange"
@@ -105,10 +106,14 @@ def fig5_headway(runs: pd.DataFrame, groups: list[str], paper_means: tuple[float
     return path
 
 
-def fig6_ttc(ttc: pd.DataFrame, groups: list[str], gaps: list[float], dvs: list[float], path: Path) -> Path:
+def fig6_ttc(ttc: pd.DataFrame, groups: list[str], gaps: list[float], dvs: list[float], path: Path,
+             relaxed: dict | None = None) -> Path:
     """Fig. 6: TTC over the 2 s after a behind-merge, per condition: mean and 95 % interval
     over the runs whose gap is closing at that instant (TTC finite); ``k/n`` in each panel is
-    the number of behind-merges that close at some instant of the window / all behind-merges."""
+    the number of behind-merges that close at some instant of the window / all behind-merges.
+
+    ``ttc``: :meth:`~cei_sumo.report.data.Results.behind_ttc` (one row per run and ``sample``);
+    ``relaxed``: ``(group, gap, dv) -> (relaxed, behind-merges)``, added to each panel's note."""
     plt = _plt()
     fig, axes = plt.subplots(len(gaps), len(dvs), figsize=(3.0 * len(dvs) + 1, 2.4 * len(gaps) + 0.6),
                              sharex=True, squeeze=False)
@@ -123,18 +128,21 @@ def fig6_ttc(ttc: pd.DataFrame, groups: list[str], gaps: list[float], dvs: list[
                 if not len(g):
                     continue
                 closing = g[np.isfinite(g["ttc_s"])]
-                notes.append(f"{group}: {closing['run_id'].nunique()}/{g['run_id'].nunique()} closing")
+                note = f"{group}: {closing['run_id'].nunique()}/{g['run_id'].nunique()} closing"
+                if relaxed is not None and (group, gap, dv) in relaxed:
+                    note += ", {}/{} relaxed".format(*relaxed[(group, gap, dv)])
+                notes.append(note)
                 if not len(closing):
                     continue
-                per_step = closing.groupby("step_after").agg(t=("t_since_crossing_s", "mean"))
-                stats = [mean_interval(v) for _, v in closing.groupby("step_after")["ttc_s"]]
+                per_step = closing.groupby("sample").agg(t=("t_since_crossing_s", "mean"))
+                stats = [mean_interval(v) for _, v in closing.groupby("sample")["ttc_s"]]
                 mean = np.array([s[0] for s in stats])
                 lo, hi = np.array([s[1] for s in stats]), np.array([s[2] for s in stats])
                 colour = colours[c % len(colours)]
                 ax.plot(per_step["t"], mean, color=colour, lw=1.2, label=group)
                 ax.fill_between(per_step["t"], lo, hi, color=colour, alpha=0.25, lw=0)
             ax.set_title(f"gap {gap:g} m, dv {dv:g} km/h", fontsize=8)
-            ax.set_xlim(0, 2.0)
+            ax.set_xlim(0, TTC_WINDOW_S)
             ax.text(0.02, 0.97, "\n".join(notes) or "no behind-merge", transform=ax.transAxes, va="top", fontsize=6)
             if j == 0:
                 ax.set_ylabel("TTC (s)")

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from .numbers import RELAXATION_MIN_BEHIND, RELAXATION_MIN_SHARE
+
 SIGNIFICANT_P = 0.05
 
 
@@ -119,8 +121,71 @@ def paper_table(numbers: dict[str, dict]) -> list[str]:
     row("mean headway at crossing, merged ahead", "21.3 m", [_mean_cell("headway_ahead_m", numbers[g]) for g in groups])
     row("merges without an aborted lane change", "898/900", [_abort_cell(numbers[g]) for g in groups])
     row("through vehicle keeps its speed", "> 700/900", [_kept_cell(numbers[g]) for g in groups])
+    row("relaxation after behind-merges", "TTC low at the crossing, then rising, in all 9 conditions",
+        [_relaxation_cell(numbers[g]) for g in groups])
     row("collisions", "not reported", [f"{numbers[g]['collisions']}/{numbers[g]['ok']}" for g in groups])
     return lines
+
+
+def _relaxation_cell(numbers: dict) -> str:
+    r = numbers.get("relaxation")
+    if r is None:
+        return "not in this summary — cannot compare"
+    judged, relaxing = r["conditions_judged"], r["conditions_relaxing"]
+    verdict = ("agrees" if judged and relaxing == judged else "**differs**") if judged else "cannot compare"
+    return (f"{relaxing} of {judged} conditions with ≥ {RELAXATION_MIN_BEHIND} behind-merges relax in ≥ half of them; "
+            f"behind-merges relaxed {_prop(r['relaxed_behind'])} — {verdict}")
+
+
+def _finite(d: dict, fmt: str = ".2f") -> str:
+    text = f"{_f(d['mean'], fmt)} (n={d['n']}"
+    return text + (f", {d['not_closing']} not closing)" if d.get("not_closing") else ")")
+
+
+def relaxation_section(results, relax: list[dict] | None) -> list[str]:
+    """The relaxation share per condition (behind-merges only) and the means of the crossing
+    fields (``ttc_2s_after_crossing_s``, both speeds at the crossing) per condition; one
+    sentence instead when a summary lacks those fields (written by an older version)."""
+    lines = ["## Relaxation after behind-merges", ""]
+    if relax is None:
+        from .build import shown_folder
+
+        lacking = sorted({f for fields in results.lacking.values() for f in fields})
+        folders = ", ".join(f"`{shown_folder(f)}`" for f in results.lacking)
+        return lines + [f"The summary of {folders} lacks the fields {', '.join(f'`{f}`' for f in lacking)} (written "
+                        f"before they existed), so this report gives no relaxation share and no means of them; "
+                        f"re-run the batch to get them."]
+    lines += ["Relaxation (paper IV-B, Fig. 6; `relaxed_after_crossing`): the TTC of the merging vehicle on the "
+              "through vehicle is finite at the crossing (first sample after it) and higher, or no longer closing, "
+              "2 s later (`ttc_2s_after_crossing_s`). It is judged in the conditions with at least "
+              f"{RELAXATION_MIN_BEHIND} behind-merges and holds there when at least "
+              f"{RELAXATION_MIN_SHARE:.0%} of them relax. TTC means are over the finite values (n), 'not closing' "
+              "counts the infinite ones (`ttc_at_crossing_s`, an older field, stores them as null: the behind-merges "
+              "less n); speeds at the crossing (m/s, interpolated) are merging / through.", ""]
+    for group in dict.fromkeys(r["group"] for r in relax):
+        rows = [r for r in relax if r["group"] == group]
+        judged = [r for r in rows if r["judged"]]
+        if len({r["group"] for r in relax}) > 1:
+            lines += [f"`{group}`:", ""]
+        lines += [f"Relaxation holds in {sum(r['relaxes'] for r in judged)} of the {len(judged)} judged conditions.",
+                  "",
+                  "| condition | behind-merges | relaxed | TTC at crossing (s) | TTC 2 s later (s) | speeds, behind "
+                  "| ahead-merges | TTC 2 s later, ahead (s) | speeds, ahead |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in rows:
+            relaxed = _prop(r["relaxed_behind"]) if r["behind_merges"] else "—"
+            if r["judged"]:
+                relaxed += " — holds" if r["relaxes"] else " — **does not hold**"
+            lines.append(
+                f"| gap {r['gap_m']:g} m, dv {r['dv_kmh']:g} km/h | {r['behind_merges']} | {relaxed} | "
+                f"{_finite(r['ttc_at_crossing_behind_s'])} | {_finite(r['ttc_2s_after_crossing_behind_s'])} | "
+                f"{_f(r['merge_speed_at_crossing_behind_mps']['mean'], '.1f')} / "
+                f"{_f(r['through_speed_at_crossing_behind_mps']['mean'], '.1f')} | {r['ahead_merges']} | "
+                f"{_finite(r['ttc_2s_after_crossing_ahead_s'])} | "
+                f"{_f(r['merge_speed_at_crossing_ahead_mps']['mean'], '.1f')} / "
+                f"{_f(r['through_speed_at_crossing_ahead_mps']['mean'], '.1f')} |")
+        lines.append("")
+    return lines[:-1]
 
 
 def comparison_tables(numbers: dict[str, dict], first: pd.DataFrame) -> list[str]:

@@ -16,6 +16,11 @@ import pandas as pd
 from ..metrics import THROUGH_SPEED_TOLERANCE_MPS
 from .stats import fit_logit, mean_interval, wilson_interval
 
+RELAXATION_MIN_BEHIND = 10
+"""Relaxation is judged in conditions with at least this many behind-merges (issue 14)."""
+RELAXATION_MIN_SHARE = 0.5
+"""... and holds in a condition when at least this share of its behind-merges relaxed."""
+
 KINEMATIC_PREDICTORS = ["gap_m", "dv_kmh"]
 RHO_PREDICTORS = ["rho_merge", "rho_through"]
 DRIVER_STATS = ("replans", "emergency_plans", "solver_failures")
@@ -52,8 +57,49 @@ def merging_first_table(runs: pd.DataFrame) -> pd.DataFrame:
                                        "y_at_crossing_mean_m"])
 
 
-def group_numbers(runs: pd.DataFrame) -> dict:
-    """The numbers of one group's runs (all statuses)."""
+def _finite_mean(values: pd.Series) -> dict:
+    """:func:`_mean` over the finite values, with ``not_closing``: how many are ``+inf``."""
+    v = pd.to_numeric(values, errors="coerce").astype(float)
+    return {**_mean(v), "not_closing": int(np.isposinf(v).sum())}
+
+
+def relaxation_numbers(runs: pd.DataFrame) -> dict:
+    """The relaxation check and the means of the crossing fields over one set of runs (ok ones
+    that merged are used): behind-merges, relaxed among them (:func:`cei_sumo.metrics.relaxed`),
+    TTC at and 2 s after the crossing, both speeds at the crossing, behind and ahead."""
+    merged = runs[(runs["status"] == "ok") & runs["merged"].fillna(False)]
+    behind = merged[merged["merged_first"] == False]  # noqa: E712 (nullable boolean)
+    ahead = merged[merged["merged_first"] == True]  # noqa: E712
+    return {
+        "behind_merges": len(behind),
+        "ahead_merges": len(ahead),
+        "relaxed_behind": _proportion(_count(behind["relaxed_after_crossing"]), len(behind)),
+        "ttc_at_crossing_behind_s": _finite_mean(behind["ttc_at_crossing_s"]),
+        "ttc_2s_after_crossing_behind_s": _finite_mean(behind["ttc_2s_after_crossing_s"]),
+        "ttc_2s_after_crossing_ahead_s": _finite_mean(ahead["ttc_2s_after_crossing_s"]),
+        "merge_speed_at_crossing_behind_mps": _mean(behind["merge_speed_at_crossing_mps"]),
+        "through_speed_at_crossing_behind_mps": _mean(behind["through_speed_at_crossing_mps"]),
+        "merge_speed_at_crossing_ahead_mps": _mean(ahead["merge_speed_at_crossing_mps"]),
+        "through_speed_at_crossing_ahead_mps": _mean(ahead["through_speed_at_crossing_mps"]),
+    }
+
+
+def relaxation_table(runs: pd.DataFrame) -> list[dict]:
+    """:func:`relaxation_numbers` per group and condition (``group``, ``gap_m``, ``dv_kmh`` added),
+    with ``judged`` (at least :data:`RELAXATION_MIN_BEHIND` behind-merges) and ``relaxes``
+    (judged, and at least :data:`RELAXATION_MIN_SHARE` of them relaxed)."""
+    rows = []
+    for (group, gap, dv), g in runs.groupby(["group", "gap_m", "dv_kmh"], sort=True):
+        d = relaxation_numbers(g)
+        judged = d["behind_merges"] >= RELAXATION_MIN_BEHIND
+        relaxes = judged and d["relaxed_behind"]["k"] >= RELAXATION_MIN_SHARE * d["behind_merges"]
+        rows.append({"group": group, "gap_m": gap, "dv_kmh": dv, **d, "judged": judged, "relaxes": relaxes})
+    return rows
+
+
+def group_numbers(runs: pd.DataFrame, relaxation: bool = True) -> dict:
+    """The numbers of one group's runs (all statuses); ``relaxation``: the summary has the
+    relaxation fields (else ``relaxation`` is None)."""
     ok = runs[runs["status"] == "ok"]
     merged = ok[ok["merged"].fillna(False)]
     behind = merged[merged["merged_first"] == False]  # noqa: E712 (nullable boolean)
@@ -83,6 +129,12 @@ def group_numbers(runs: pd.DataFrame) -> dict:
         "behind_closing": _proportion(_count(behind["closing_after_crossing"]), len(behind)),
         "ttc_min_s": _mean(merged["ttc_min_s"]),
     }
+    out["relaxation"] = None
+    if relaxation:
+        table = relaxation_table(runs)
+        out["relaxation"] = {**relaxation_numbers(runs),
+                             "conditions_judged": sum(r["judged"] for r in table),
+                             "conditions_relaxing": sum(r["relaxes"] for r in table)}
     for role in ("merge", "through"):
         cols = [f"{role}_{s}" for s in DRIVER_STATS if f"{role}_{s}" in ok and ok[f"{role}_{s}"].notna().any()]
         if cols:
