@@ -56,6 +56,10 @@ def read_summary(out: Path) -> pd.DataFrame:
     return pd.read_parquet(out / "summary.parquet")
 
 
+def read_ttc(out: Path) -> pd.DataFrame:
+    return pd.read_parquet(out / "ttc_after_crossing.parquet")
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """An uninterrupted batch of the 6-run scenario on 1 worker."""
@@ -91,6 +95,29 @@ def test_results_folder_layout(reference, tmp_path):
     assert not list(out.glob("**/*.tmp"))
 
 
+def test_the_ttc_series_file_holds_every_runs_series_after_its_crossing(reference):
+    """ttc_after_crossing.parquet = the per-run series (written before the row) = the series of
+    each trace (metrics.ttc_series_after_crossing); the new summary fields survive JSON."""
+    from cei_sumo.metrics import ttc_series_after_crossing
+
+    out, summary = reference
+    ttc = read_ttc(out)
+    assert list(ttc.columns) == ["run_id", "sample", "t_since_crossing_s", "merge_behind", "gap_m",
+                                 "closing_speed_mps", "ttc_s"]
+    assert list(ttc["run_id"].unique()) == list(summary["run_id"])  # all six merged; sorted by run_id
+    for run_id, part in ttc.groupby("run_id"):
+        stored = pd.read_parquet(out / "runs" / f"{run_id}.ttc.parquet")
+        pd.testing.assert_frame_equal(part.drop(columns="run_id").reset_index(drop=True), stored)
+        again = ttc_series_after_crossing(pd.read_parquet(out / "runs" / f"{run_id}.parquet"))
+        pd.testing.assert_frame_equal(stored, again)
+        assert 21 <= len(stored) <= 51 and list(stored["sample"]) == list(range(len(stored)))  # to 5 s or the end
+        row = summary.set_index("run_id").loc[run_id]
+        assert row["ttc_2s_after_crossing_s"] == stored["ttc_s"].iloc[20]  # inf or finite, as stored
+    for col in ("merge_speed_at_crossing_mps", "through_speed_at_crossing_mps", "ttc_2s_after_crossing_s"):
+        assert summary[col].dtype == "float64" and summary[col].notna().all(), col
+    assert summary["relaxed_after_crossing"].isna().all() == bool(summary["merged_first"].all())
+
+
 def test_a_run_is_reproducible_alone(reference, tmp_path):
     """simulation.run(spec.config) in this process gives the batch's row (timings aside)."""
     from cei_sumo.simulation import run
@@ -119,6 +146,7 @@ def test_dask_local_cluster_gives_the_same_summary(reference, tmp_path):
     report = run_batch(sc, tmp_path / "out", workers=2, engine="dask", progress=False)
     assert report.ran == 6 and report.failed == 0
     pd.testing.assert_frame_equal(comparable(read_summary(tmp_path / "out")), reference[1])
+    pd.testing.assert_frame_equal(read_ttc(tmp_path / "out"), read_ttc(reference[0]))  # written by the client
 
 
 def test_resume_runs_only_what_is_missing(reference, tmp_path):
@@ -133,6 +161,7 @@ def test_resume_runs_only_what_is_missing(reference, tmp_path):
     assert (again.already_done, again.ran) == (2, 4)
     assert not list(out.glob("runs/.*.tmp"))
     pd.testing.assert_frame_equal(comparable(read_summary(out)), reference[1])
+    pd.testing.assert_frame_equal(read_ttc(out), read_ttc(reference[0]))
     assert run_batch(sc, out, workers=2, progress=False).ran == 0  # nothing left to do
     assert len(read_summary(out)) == 6
 
