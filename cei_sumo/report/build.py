@@ -5,6 +5,12 @@
 ``OUT/fig4_velocity*.png`` (per model group), ``OUT/fig5_headway.png``, ``OUT/fig6_ttc.png``,
 ``OUT/fig7_merging_first.png`` (groups side by side). A traffic study's folder gets its own
 report (:mod:`.traffic`: flow against the CEI share).
+
+Fig. 6 and the relaxation section (share of relaxed behind-merges and the means of the crossing
+fields per condition, :func:`.numbers.relaxation_table`) need a batch written since those
+fields exist: Fig. 6 reads ``ttc_after_crossing.parquet`` (or the traces), the section the
+summary's ``relaxed_after_crossing``, ``ttc_2s_after_crossing_s`` and speeds at the crossing; an
+older summary gets one sentence saying that they are missing.
 """
 
 from __future__ import annotations

@@ -90,7 +90,7 @@ class Results:
         """The TTC series of the behind-merges over :data:`TTC_WINDOW_S` (Fig. 6) and the number
         of behind-merges that have none.
 
-        From each folder's ``ttc_after_crossing.parquet`` when it has one, else computed from the
+        From the folder's ``ttc_after_crossing.parquet`` when it holds the run, else computed from the
         run's trace with the same :func:`cei_sumo.metrics.ttc_series_after_crossing` (``computed``:
         run index -> series already computed from it). Columns :data:`TTC_SERIES_COLUMNS`.
         """
@@ -101,8 +101,10 @@ class Results:
             stored = self.stored_ttc(folder)
             by_run = dict(tuple(stored.groupby("run_id"))) if stored is not None else {}
             for index, row in rows.iterrows():
-                series = by_run.get(row["run_id"]) if stored is not None else (computed or {}).get(index)
-                if series is None and stored is None:
+                series = by_run.get(row["run_id"])
+                if series is None:
+                    series = (computed or {}).get(index)
+                if series is None:  # e.g. a run done by an older version: from its trace
                     trace = self.trace(row)
                     series = ttc_series_after_crossing(trace) if trace is not None else None
                 if series is None or not len(series):
