@@ -32,7 +32,8 @@ risk is the max over them (:mod:`.model.multi`). A vehicle in a lane further lef
 its body reaches the through lane (``x >= -(lw/2 + w/2)``).
 
 **Side effects on a vehicle while it is driven** (and nothing else; other vehicles are never
-touched):
+touched). Take-over, integration, ``moveToXY`` and hand-back go through
+:class:`~.controller.ControlCore`, the one control path the paper's pair runs use too:
 
 - ``vehicle.setLaneChangeMode(id, 0)`` already when a selected vehicle is in a merge lane or
   on an edge leading onto one (the ramp) but not yet taken over ("armed"; restored if it leaves
@@ -101,7 +102,7 @@ import numpy as np
 
 from .model.geometry import vehicles_collide
 from .model.multi import DEFAULT_MAX_OTHERS, MultiCEIDriver, OtherVehicle
-from .model.vehicle import step as vehicle_step
+from .controller import ControlCore, ControlledVehicle
 from .params import DESIRED_SPEED_MPS, DriverParams, override
 from .perception import select_others, time_to_collision_s
 from .records import TTC_WINDOW_S, HandBack, MergeRecord
@@ -112,21 +113,18 @@ from .sumo.network import MergeFrame, read_merge_areas
 __all__ = ["CEIPlugin", "HandBack", "MergeRecord", "select_others"]
 
 
-@dataclass
-class _Driven:
-    vehicle_id: str
+@dataclass(kw_only=True)
+class _Driven(ControlledVehicle):
+    """A vehicle the plugin drives: the core's :class:`~.controller.ControlledVehicle` (its
+    ``vehicle`` is ``params.vehicle``) and what the plugin keeps about it."""
+
     role: str
     area: int
     """Index of the merge area (``CEIPlugin.areas``) the vehicle is driven in; its state is in
     that area's frame."""
-    driver: MultiCEIDriver
-    state: np.ndarray
     record: MergeRecord
-    saved: dict
     params: DriverParams
     """The driver's parameters: the area's track, the vehicle's own SUMO length and width."""
-    inputs: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    accel_mps2: float = 0.0
     calm: int = 0
     side: str = "merge"
     handover_since_s: float | None = None
@@ -182,6 +180,8 @@ class CEIPlugin:
         self.frame: MergeFrame | None = None
         """The first merge area (the only one on a network with one on-ramp)."""
         self.bridge: SumoBridge | None = None
+        self.core: ControlCore | None = None
+        """Takes vehicles over, integrates, places and hands them back (:mod:`.controller`)."""
         self.driven: dict[str, _Driven] = {}
         self.records: dict[str, MergeRecord] = {}
         """The latest :class:`MergeRecord` of each vehicle (one per vehicle with one merge area)."""
@@ -219,6 +219,7 @@ class CEIPlugin:
         self.frame = self.areas[0]
         self.api = conn
         self.bridge = SumoBridge.attach(conn, self.frame)
+        self.core = ControlCore(self.bridge)
         self._arm_areas = {}
         for i, a in enumerate(self.areas):
             for e in a.ramp_edges:
@@ -468,20 +469,18 @@ class CEIPlugin:
                               f"{self._params[(i, role)].vehicle.length_m:g} x {self._params[(i, role)].vehicle.width_m:g} m: "
                               "the CEI model drives it with its own size (a planner is built once per size)",
                               stacklevel=3)
-        saved = {"lane_change_mode": veh.getLaneChangeMode(vid), "speed_mode": veh.getSpeedMode(vid)}
-        saved.update(self._armed.pop(vid, {}))  # the mode from before arming
-        if self.highlight is not None:
-            saved["color"] = veh.getColor(vid)
-            veh.setColor(vid, self.highlight)
-        veh.setLaneChangeMode(vid, 0)
-        veh.setSpeedMode(vid, 0)
         key = vid if i == 0 else f"{vid}@{area.merge_edge_id}"  # area 0: the seed of a single-area network
         rng = np.random.default_rng([self.seed, zlib.crc32(key.encode())])
         driver = MultiCEIDriver(params, rng, self.bridge.step_s, max_others=self.max_others)
         rec = MergeRecord(vid, role, area.merge_edge_id, self.time_s, float(s[1]), float(s[3]))
-        self.driven[vid] = _Driven(vid, role, i, driver, s[:4].copy(), rec, saved, params, accel_mps2=float(s[4]),
-                                   side="merge" if role == "merge" else "through")
-        self.bridge.controlled[vid] = params.vehicle
+        d = _Driven(vehicle_id=vid, driver=driver, state=s[:4].copy(), vehicle=params.vehicle, accel_mps2=float(s[4]),
+                    role=role, area=i, record=rec, params=params, side="merge" if role == "merge" else "through")
+        saved = self.core.take_over(d)  # lane-change and speed mode 0
+        saved.update(self._armed.pop(vid, {}))  # the lane-change mode from before arming
+        if self.highlight is not None:
+            saved["color"] = veh.getColor(vid)
+            veh.setColor(vid, self.highlight)
+        self.driven[vid] = d
         self.records[vid] = rec
         self.merge_records.append(rec)
         self._done.add((vid, i))
@@ -553,11 +552,7 @@ class CEIPlugin:
         d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
 
     def _advance(self, d: _Driven) -> None:
-        veh = d.params.vehicle
-        new = vehicle_step(d.state, d.inputs, veh, self.bridge.step_s)
-        d.accel_mps2 = float((new[3] - d.state[3]) / self.bridge.step_s)
-        d.state = new
-        self.bridge.place(d.vehicle_id, new, self.areas[d.area])
+        self.core.advance(d, self.areas[d.area])
 
     # -- hand-back ---------------------------------------------------------------------------
 
@@ -595,14 +590,6 @@ class CEIPlugin:
         slack = self.hand_back_rule.max_sumo_decel_mps2 * self.bridge.step_s
         return self._sumo_speed(d.vehicle_id, v) >= v - slack
 
-    def _restore(self, vid: str, saved: dict) -> None:
-        veh = self.api.vehicle
-        veh.setLaneChangeMode(vid, saved["lane_change_mode"])
-        veh.setSpeedMode(vid, saved["speed_mode"])
-        if "color" in saved:
-            veh.setColor(vid, saved["color"])
-        veh.setSpeed(vid, -1)
-
     def _hand_back(self, vid: str, reason: str) -> None:
         d = self.driven.pop(vid)
         if self.view is not None:
@@ -611,22 +598,23 @@ class CEIPlugin:
             # a standing vehicle may be turned or off the lane centre: set it straight on the
             # merge-lane centre first, so that SUMO's lane change starts from a clean pose
             d.state = np.array([self.areas[d.area].lane_width_m, d.state[1], math.pi / 2, d.state[3]])
-            self.bridge.place(vid, d.state, self.areas[d.area])
-        self.bridge.controlled.pop(vid, None)
+            self.core.place(d, self.areas[d.area])
         rec = d.record
         rec.hand_back_t_s, rec.hand_back_y_m, rec.hand_back_speed_mps = self.time_s, float(d.state[1]), float(d.state[3])
         rec.hand_back_reason = reason
         rec.handover_s = 0.0 if d.handover_since_s is None else self.time_s - d.handover_since_s
         rec.driver = d.driver.summary()
         if vid in self.api.vehicle.getIDList():
-            self._restore(vid, d.saved)
+            self.core.hand_back(vid)
             self._pending_jump[vid] = (d.state.copy(), self.time_s, d.area, rec)
+        else:
+            self.core.forget(vid)
 
     def _drop(self, vid: str) -> None:
         d = self.driven.pop(vid)
         if self.view is not None:
             self.view.forget(vid)
-        self.bridge.controlled.pop(vid, None)
+        self.core.forget(vid)
         d.record.hand_back_reason = "left"
         d.record.hand_back_t_s = self.time_s
         d.record.driver = d.driver.summary()

@@ -62,7 +62,7 @@ import pandas as pd
 
 from .params import DESIRED_SPEED_MPS, STEP_S
 from .sumo import baseline
-from .sumo.bridge import sumo_binary
+from .sumo.bridge import SumoBridge
 from .records import is_near_miss
 from .resources import network_path
 from .sumo.network import read_merge_network
@@ -229,19 +229,12 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         work = out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cei-traffic-")))
         work.mkdir(parents=True, exist_ok=True)
         routes, n_cei = write_routes(config, work / "traffic.rou.xml")
-        cmd = [sumo_binary(gui), "-n", frame.net_file, "-r", str(routes), "--step-length", repr(config.step_s),
-               "--collision.action", "warn", "--collision.mingap-factor", "0",  # a collision = an overlap
-               "--seed", str(config.seed % 2**31), "--no-step-log", "true",
-               "--no-warnings", "true", "--end", repr(config.duration_s),
-               *baseline.sumo_options({config.lane_change_model})]
-        if gui:
-            import traci as api
-
-            api.start(cmd + ["--start", "--quit-on-end"])
-        else:
-            import libsumo as api
-
-            api.start(cmd)
+        bridge = SumoBridge(frame, gui=gui, step_s=config.step_s, seed=config.seed % 2**31, route_files=[str(routes)],
+                            extra_args=["--collision.mingap-factor", "0",  # a collision = an overlap
+                                        "--end", repr(config.duration_s),
+                                        *baseline.sumo_options({config.lane_change_model})])
+        bridge.start()
+        api = bridge.api
         plugin, build_s = None, 0.0
         try:
             if use_cei and n_cei:
@@ -263,7 +256,7 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
             if plugin is not None:
                 plugin.detach()
         finally:
-            api.close()
+            bridge.close()
     summary = {
         "config": {k: (dict(v) if k in ("vtype", "cei") else v) for k, v in config.__dict__.items()},
         "cei": bool(use_cei and n_cei),
@@ -354,7 +347,6 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
     ``out_dir`` writes) the same ``summary.json`` / ``merges.parquet`` as :func:`run_traffic`, the
     flow metrics of the first area under today's names and every area's under ``areas``."""
     from .plugin import CEIPlugin
-    from .sumo.bridge import SumoBridge
     from .sumo.network import read_merge_areas
     from .sumocfg import check_request, read_sumocfg
 
