@@ -28,7 +28,7 @@ in which runs finish; the summary is the same whatever the engine and number of 
 after an interrupted and resumed batch — except the wall-clock timing columns, which are the
 columns whose name matches :data:`TIMING_COLUMNS` (``wall_time_s``, ``task_wall_s``, the
 drivers' ``*solver_time*`` statistics, and a traffic run's ``wall_s``, ``steps_per_s``,
-``real_time_factor``, ``planner_build_s``).
+``real_time_factor``, ``planner_build_s``, and the ``cpu_*`` CPU times of its phases).
 
 **Traffic studies** (:mod:`cei_sumo.traffic_study`, ``kind = "traffic"``) run the same way; a
 run's trace is its ``merges.parquet`` and its row its ``summary.json`` scalars.
@@ -75,7 +75,7 @@ import pandas as pd
 from . import __version__
 from .scenario import RunSpec, Scenario, load_scenario
 
-TIMING_COLUMNS = re.compile(r"wall|solver_time|build_time|build_s|real_time_factor|steps_per_s")
+TIMING_COLUMNS = re.compile(r"wall|solver_time|build_time|build_s|real_time_factor|steps_per_s|^cpu_")
 """Columns of the summary that hold wall-clock timings (machine-dependent, not deterministic)."""
 
 MANIFEST_FORMAT = "cei-sumo-batch/1"

@@ -93,8 +93,10 @@ Determinism: each driver's noise is seeded from ``(seed, crc32(vehicle id))``.
 from __future__ import annotations
 
 import math
+import time
 import warnings
 import zlib
+from collections import Counter
 from dataclasses import dataclass, field, replace
 from typing import Iterable, Sequence
 
@@ -204,6 +206,14 @@ class CEIPlugin:
         self._params: dict[tuple[int, str], DriverParams] = {}
         self._listener = None
         self._listener_id = None
+        self.cpu: Counter = Counter()
+        """CPU time (``time.process_time``) of the plugin's phases, s: ``read`` (SUMO's vehicles
+        read and converted to the merge frames), ``take_over_hand_back``, ``perceive`` (choosing
+        and packing the others), ``driver_continue`` / ``driver_replan`` (driver steps without /
+        with an NLP solve: observe, believe, evaluate, solve), ``handover``, ``place``
+        (integration and ``moveToXY``); ``driver_solver_wall`` is the solves' wall time."""
+        self.replans_per_step: Counter = Counter()
+        """Steps with a driven vehicle, by the number of drivers that replanned in them."""
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -348,6 +358,8 @@ class CEIPlugin:
         if self.api is None:
             raise RuntimeError("CEIPlugin.step: not attached")
         api = self.api
+        clock = self.cpu
+        t0 = time.process_time()
         for vid in api.simulation.getArrivedIDList():
             self._watch.discard(vid)
             self._armed.pop(vid, None)
@@ -359,6 +371,8 @@ class CEIPlugin:
         self._arm(roads)
         states = self._in_areas(raw, roads)
         self._measure_jumps(states)
+        t1 = time.process_time()
+        clock["read"] += t1 - t0
         for vid in sorted(self._watch - set(self.driven)):
             for i, area in enumerate(self.areas):
                 if vid in states[i] and self._can_take_over(vid, i, roads[vid], states[i][vid]):
@@ -366,22 +380,30 @@ class CEIPlugin:
                     break
         if not self.driven:
             self._watch_ttc(states)
+            clock["take_over_hand_back"] += time.process_time() - t1
             return
         for vid in list(self.driven):
             reason = self._hand_back_reason(self.driven[vid])
             if reason:
                 self._hand_back(vid, reason)
+        t2 = time.process_time()
+        clock["take_over_hand_back"] += t2 - t1
         for i in range(len(self.areas)):
             for vid in self.driven:
                 states[i].pop(vid, None)
         self._add_driven(states, roads)
         self._watch_ttc(states)
+        clock["read"] += time.process_time() - t2
+        replans = 0
         for d in self.driven.values():
-            self._decide(d, states[d.area])
+            replans += self._decide(d, states[d.area])
+        self.replans_per_step[replans] += 1
+        t3 = time.process_time()
         for d in self.driven.values():
             self._advance(d)
         if self.view is not None:
             self._show()
+        clock["place"] += time.process_time() - t3
 
     def _show(self) -> None:
         """``show=True``: draw each driven vehicle's plan, beliefs and risk (not in the hand-over phase)."""
@@ -488,11 +510,14 @@ class CEIPlugin:
         if role == "merge":
             self._seen_merging.add((i, vid))
 
-    def _decide(self, d: _Driven, states: dict) -> None:
+    def _decide(self, d: _Driven, states: dict) -> bool:
+        """The driver's inputs for the coming step; whether it replanned (solved its NLP)."""
+        t0 = time.process_time()
         if d.handover_since_s is not None:
             self._handover_inputs(d)
             self._note_crossing(d, states)
-            return
+            self.cpu["handover"] += time.process_time() - t0
+            return False
         area = self.areas[d.area]
         lw = area.lane_width_m
         veh = d.params.vehicle
@@ -509,11 +534,17 @@ class CEIPlugin:
                 if vehicles_collide(d.state, o.state, veh.length_m, veh.width_m):
                     d.record.collision_with = o.key
                     break
+        t1 = time.process_time()
         d.inputs = np.asarray(d.driver.step_others(d.state, others), dtype=float)
+        t2 = time.process_time()
         row = d.driver.trace()
+        self.cpu["perceive"] += t1 - t0
+        self.cpu["driver_replan" if row["replanned"] else "driver_continue"] += t2 - t1
+        self.cpu["driver_solver_wall"] += row["solver_wall_s"]
         calm = not row["replanned"] and not row["emergency"] and d.driver.perceived_risk() <= d.driver.params.rho
         d.calm = d.calm + 1 if calm else 0
         self._note_crossing(d, states)
+        return bool(row["replanned"])
 
     def _note_crossing(self, d: _Driven, states: dict) -> None:
         half = self.areas[d.area].lane_width_m / 2

@@ -281,6 +281,8 @@ class _Stepped:
     collision_pairs: dict
     """``(collider, victim) -> time (s)`` of SUMO's first report of each pair."""
     teleports: int
+    cpu_s: float = math.nan
+    """CPU time of the stepping loop (SUMO, the plugin as its step listener, the counters), s."""
 
     def summary(self, counter: "FlowCounter", area_length_m: float, simulated_s: float, build_s: float) -> dict:
         """The summary entries of a traffic run about SUMO and speed (``counter``: the first area's)."""
@@ -297,6 +299,7 @@ class _Stepped:
             "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in self.collision_pairs.items()],
             "teleports": int(self.teleports),
             "merge_area_length_m": area_length_m,
+            "cpu_s": self.cpu_s,
         }
 
 
@@ -305,7 +308,7 @@ def _step(api, counters: list, more) -> _Stepped:
     counted, every step (one loop for :func:`run_traffic` and :func:`run_sumocfg`)."""
     pairs: dict = {}
     departed = steps = 0
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     while more(steps):
         api.simulationStep()
         steps += 1
@@ -315,12 +318,31 @@ def _step(api, counters: list, more) -> _Stepped:
         for c in api.simulation.getCollisions():
             pairs.setdefault((c.collider, c.victim), round(t, 2))
         departed += api.simulation.getDepartedNumber()
-    wall = time.perf_counter() - t0
-    return _Stepped(steps, wall, departed, pairs, api.simulation.getStartingTeleportNumber())
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    return _Stepped(steps, wall, departed, pairs, api.simulation.getStartingTeleportNumber(), cpu)
+
+
+def _cpu_summary(summary: dict, plugin) -> None:
+    """Where the CPU time of the stepping loop went (``cpu_<phase>_s``, :attr:`CEIPlugin.cpu`;
+    ``cpu_sumo_s``: the rest, SUMO's own step and the flow counters) and how many drivers
+    replanned in the same step (``steps_with_replans``: steps with >= 1, ``steps_with_2_replans``:
+    with >= 2, ``max_replans_per_step``)."""
+    if plugin is None:
+        return
+    for phase, cpu in sorted(plugin.cpu.items()):
+        summary[f"cpu_{phase}_s"] = float(cpu)
+    own = sum(v for k, v in plugin.cpu.items() if k != "driver_solver_wall")
+    summary["cpu_plugin_s"] = float(own)
+    summary["cpu_sumo_s"] = float(summary["cpu_s"] - own)
+    per_step = plugin.replans_per_step
+    summary["steps_with_replans"] = int(sum(n for k, n in per_step.items() if k >= 1))
+    summary["steps_with_2_replans"] = int(sum(n for k, n in per_step.items() if k >= 2))
+    summary["max_replans_per_step"] = int(max(per_step, default=0))
 
 
 def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
     """The plugin's merges as a table; their counts and extremes added to ``summary``."""
+    _cpu_summary(summary, plugin)
     merges = pd.DataFrame(plugin.summary_rows() if plugin is not None else [])
     if plugin is not None and len(merges):
         summary["merges"] = int(len(merges))
