@@ -32,7 +32,8 @@ risk is the max over them (:mod:`.model.multi`). A vehicle in a lane further lef
 its body reaches the through lane (``x >= -(lw/2 + w/2)``).
 
 **Side effects on a vehicle while it is driven** (and nothing else; other vehicles are never
-touched):
+touched). Take-over, integration, ``moveToXY`` and hand-back go through
+:class:`~.controller.ControlCore`, the one control path the paper's pair runs use too:
 
 - ``vehicle.setLaneChangeMode(id, 0)`` already when a selected vehicle is in a merge lane or
   on an edge leading onto one (the ramp) but not yet taken over ("armed"; restored if it leaves
@@ -92,8 +93,10 @@ Determinism: each driver's noise is seeded from ``(seed, crc32(vehicle id))``.
 from __future__ import annotations
 
 import math
+import time
 import warnings
 import zlib
+from collections import Counter
 from dataclasses import dataclass, field, replace
 from typing import Iterable, Sequence
 
@@ -101,9 +104,10 @@ import numpy as np
 
 from .model.geometry import vehicles_collide
 from .model.multi import DEFAULT_MAX_OTHERS, MultiCEIDriver, OtherVehicle
-from .model.vehicle import step as vehicle_step
+from .controller import ControlCore, ControlledVehicle
 from .params import DESIRED_SPEED_MPS, DriverParams, override
-from .perception import select_others, time_to_collision_s
+from .model.risk import lateral_reach_m
+from .perception import plan_meets_through_lane, select_others, time_to_collision_s
 from .records import TTC_WINDOW_S, HandBack, MergeRecord
 from .resources import network_path
 from .sumo.bridge import SumoBridge, net_heading_rad, pose_to_net, poses_to_merge
@@ -112,21 +116,18 @@ from .sumo.network import MergeFrame, read_merge_areas
 __all__ = ["CEIPlugin", "HandBack", "MergeRecord", "select_others"]
 
 
-@dataclass
-class _Driven:
-    vehicle_id: str
+@dataclass(kw_only=True)
+class _Driven(ControlledVehicle):
+    """A vehicle the plugin drives: the core's :class:`~.controller.ControlledVehicle` (its
+    ``vehicle`` is ``params.vehicle``) and what the plugin keeps about it."""
+
     role: str
     area: int
     """Index of the merge area (``CEIPlugin.areas``) the vehicle is driven in; its state is in
     that area's frame."""
-    driver: MultiCEIDriver
-    state: np.ndarray
     record: MergeRecord
-    saved: dict
     params: DriverParams
     """The driver's parameters: the area's track, the vehicle's own SUMO length and width."""
-    inputs: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    accel_mps2: float = 0.0
     calm: int = 0
     side: str = "merge"
     handover_since_s: float | None = None
@@ -182,6 +183,8 @@ class CEIPlugin:
         self.frame: MergeFrame | None = None
         """The first merge area (the only one on a network with one on-ramp)."""
         self.bridge: SumoBridge | None = None
+        self.core: ControlCore | None = None
+        """Takes vehicles over, integrates, places and hands them back (:mod:`.controller`)."""
         self.driven: dict[str, _Driven] = {}
         self.records: dict[str, MergeRecord] = {}
         """The latest :class:`MergeRecord` of each vehicle (one per vehicle with one merge area)."""
@@ -203,6 +206,14 @@ class CEIPlugin:
         self._params: dict[tuple[int, str], DriverParams] = {}
         self._listener = None
         self._listener_id = None
+        self.cpu: Counter = Counter()
+        """CPU time (``time.process_time``) of the plugin's phases, s: ``read`` (SUMO's vehicles
+        read and converted to the merge frames), ``take_over_hand_back``, ``perceive`` (choosing
+        and packing the others), ``driver_continue`` / ``driver_replan`` (driver steps without /
+        with an NLP solve: observe, believe, evaluate, solve), ``handover``, ``place``
+        (integration and ``moveToXY``); ``driver_solver_wall`` is the solves' wall time."""
+        self.replans_per_step: Counter = Counter()
+        """Steps with a driven vehicle, by the number of drivers that replanned in them."""
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -219,6 +230,7 @@ class CEIPlugin:
         self.frame = self.areas[0]
         self.api = conn
         self.bridge = SumoBridge.attach(conn, self.frame)
+        self.core = ControlCore(self.bridge)
         self._arm_areas = {}
         for i, a in enumerate(self.areas):
             for e in a.ramp_edges:
@@ -346,6 +358,8 @@ class CEIPlugin:
         if self.api is None:
             raise RuntimeError("CEIPlugin.step: not attached")
         api = self.api
+        clock = self.cpu
+        t0 = time.process_time()
         for vid in api.simulation.getArrivedIDList():
             self._watch.discard(vid)
             self._armed.pop(vid, None)
@@ -357,6 +371,8 @@ class CEIPlugin:
         self._arm(roads)
         states = self._in_areas(raw, roads)
         self._measure_jumps(states)
+        t1 = time.process_time()
+        clock["read"] += t1 - t0
         for vid in sorted(self._watch - set(self.driven)):
             for i, area in enumerate(self.areas):
                 if vid in states[i] and self._can_take_over(vid, i, roads[vid], states[i][vid]):
@@ -364,22 +380,30 @@ class CEIPlugin:
                     break
         if not self.driven:
             self._watch_ttc(states)
+            clock["take_over_hand_back"] += time.process_time() - t1
             return
         for vid in list(self.driven):
             reason = self._hand_back_reason(self.driven[vid])
             if reason:
                 self._hand_back(vid, reason)
+        t2 = time.process_time()
+        clock["take_over_hand_back"] += t2 - t1
         for i in range(len(self.areas)):
             for vid in self.driven:
                 states[i].pop(vid, None)
         self._add_driven(states, roads)
         self._watch_ttc(states)
+        clock["read"] += time.process_time() - t2
+        replans = 0
         for d in self.driven.values():
-            self._decide(d, states[d.area])
+            replans += self._decide(d, states[d.area])
+        self.replans_per_step[replans] += 1
+        t3 = time.process_time()
         for d in self.driven.values():
             self._advance(d)
         if self.view is not None:
             self._show()
+        clock["place"] += time.process_time() - t3
 
     def _show(self) -> None:
         """``show=True``: draw each driven vehicle's plan, beliefs and risk (not in the hand-over phase)."""
@@ -468,36 +492,40 @@ class CEIPlugin:
                               f"{self._params[(i, role)].vehicle.length_m:g} x {self._params[(i, role)].vehicle.width_m:g} m: "
                               "the CEI model drives it with its own size (a planner is built once per size)",
                               stacklevel=3)
-        saved = {"lane_change_mode": veh.getLaneChangeMode(vid), "speed_mode": veh.getSpeedMode(vid)}
-        saved.update(self._armed.pop(vid, {}))  # the mode from before arming
-        if self.highlight is not None:
-            saved["color"] = veh.getColor(vid)
-            veh.setColor(vid, self.highlight)
-        veh.setLaneChangeMode(vid, 0)
-        veh.setSpeedMode(vid, 0)
         key = vid if i == 0 else f"{vid}@{area.merge_edge_id}"  # area 0: the seed of a single-area network
         rng = np.random.default_rng([self.seed, zlib.crc32(key.encode())])
         driver = MultiCEIDriver(params, rng, self.bridge.step_s, max_others=self.max_others)
         rec = MergeRecord(vid, role, area.merge_edge_id, self.time_s, float(s[1]), float(s[3]))
-        self.driven[vid] = _Driven(vid, role, i, driver, s[:4].copy(), rec, saved, params, accel_mps2=float(s[4]),
-                                   side="merge" if role == "merge" else "through")
-        self.bridge.controlled[vid] = params.vehicle
+        d = _Driven(vehicle_id=vid, driver=driver, state=s[:4].copy(), vehicle=params.vehicle, accel_mps2=float(s[4]),
+                    role=role, area=i, record=rec, params=params, side="merge" if role == "merge" else "through")
+        saved = self.core.take_over(d)  # lane-change and speed mode 0
+        saved.update(self._armed.pop(vid, {}))  # the lane-change mode from before arming
+        if self.highlight is not None:
+            saved["color"] = veh.getColor(vid)
+            veh.setColor(vid, self.highlight)
+        self.driven[vid] = d
         self.records[vid] = rec
         self.merge_records.append(rec)
         self._done.add((vid, i))
         if role == "merge":
             self._seen_merging.add((i, vid))
 
-    def _decide(self, d: _Driven, states: dict) -> None:
+    def _decide(self, d: _Driven, states: dict) -> bool:
+        """The driver's inputs for the coming step; whether it replanned (solved its NLP)."""
+        t0 = time.process_time()
         if d.handover_since_s is not None:
             self._handover_inputs(d)
             self._note_crossing(d, states)
-            return
+            self.cpu["handover"] += time.process_time() - t0
+            return False
         area = self.areas[d.area]
         lw = area.lane_width_m
         veh = d.params.vehicle
+        meets = None
+        if d.side == "merge":  # the gap its plan merges into (perception.select_others)
+            meets = plan_meets_through_lane(d.driver.plan_states, self.bridge.step_s, lateral_reach_m(lw, veh))
         ids = select_others(d.vehicle_id, d.state, states, lw, self.max_others, self.perception_range_m,
-                            band_left_m=lw / 2 + veh.width_m / 2)
+                            band_left_m=lw / 2 + veh.width_m / 2, meets_through_lane=meets)
         others = [OtherVehicle(vid, np.asarray(states[vid][:4], dtype=float), float(states[vid][4]),
                                (d.area, vid) in self._seen_merging) for vid in ids]
         d.record.max_others = max(d.record.max_others, len(others))
@@ -506,11 +534,17 @@ class CEIPlugin:
                 if vehicles_collide(d.state, o.state, veh.length_m, veh.width_m):
                     d.record.collision_with = o.key
                     break
+        t1 = time.process_time()
         d.inputs = np.asarray(d.driver.step_others(d.state, others), dtype=float)
+        t2 = time.process_time()
         row = d.driver.trace()
+        self.cpu["perceive"] += t1 - t0
+        self.cpu["driver_replan" if row["replanned"] else "driver_continue"] += t2 - t1
+        self.cpu["driver_solver_wall"] += row["solver_wall_s"]
         calm = not row["replanned"] and not row["emergency"] and d.driver.perceived_risk() <= d.driver.params.rho
         d.calm = d.calm + 1 if calm else 0
         self._note_crossing(d, states)
+        return bool(row["replanned"])
 
     def _note_crossing(self, d: _Driven, states: dict) -> None:
         half = self.areas[d.area].lane_width_m / 2
@@ -553,11 +587,7 @@ class CEIPlugin:
         d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
 
     def _advance(self, d: _Driven) -> None:
-        veh = d.params.vehicle
-        new = vehicle_step(d.state, d.inputs, veh, self.bridge.step_s)
-        d.accel_mps2 = float((new[3] - d.state[3]) / self.bridge.step_s)
-        d.state = new
-        self.bridge.place(d.vehicle_id, new, self.areas[d.area])
+        self.core.advance(d, self.areas[d.area])
 
     # -- hand-back ---------------------------------------------------------------------------
 
@@ -595,14 +625,6 @@ class CEIPlugin:
         slack = self.hand_back_rule.max_sumo_decel_mps2 * self.bridge.step_s
         return self._sumo_speed(d.vehicle_id, v) >= v - slack
 
-    def _restore(self, vid: str, saved: dict) -> None:
-        veh = self.api.vehicle
-        veh.setLaneChangeMode(vid, saved["lane_change_mode"])
-        veh.setSpeedMode(vid, saved["speed_mode"])
-        if "color" in saved:
-            veh.setColor(vid, saved["color"])
-        veh.setSpeed(vid, -1)
-
     def _hand_back(self, vid: str, reason: str) -> None:
         d = self.driven.pop(vid)
         if self.view is not None:
@@ -611,22 +633,23 @@ class CEIPlugin:
             # a standing vehicle may be turned or off the lane centre: set it straight on the
             # merge-lane centre first, so that SUMO's lane change starts from a clean pose
             d.state = np.array([self.areas[d.area].lane_width_m, d.state[1], math.pi / 2, d.state[3]])
-            self.bridge.place(vid, d.state, self.areas[d.area])
-        self.bridge.controlled.pop(vid, None)
+            self.core.place(d, self.areas[d.area])
         rec = d.record
         rec.hand_back_t_s, rec.hand_back_y_m, rec.hand_back_speed_mps = self.time_s, float(d.state[1]), float(d.state[3])
         rec.hand_back_reason = reason
         rec.handover_s = 0.0 if d.handover_since_s is None else self.time_s - d.handover_since_s
         rec.driver = d.driver.summary()
         if vid in self.api.vehicle.getIDList():
-            self._restore(vid, d.saved)
+            self.core.hand_back(vid)
             self._pending_jump[vid] = (d.state.copy(), self.time_s, d.area, rec)
+        else:
+            self.core.forget(vid)
 
     def _drop(self, vid: str) -> None:
         d = self.driven.pop(vid)
         if self.view is not None:
             self.view.forget(vid)
-        self.bridge.controlled.pop(vid, None)
+        self.core.forget(vid)
         d.record.hand_back_reason = "left"
         d.record.hand_back_t_s = self.time_s
         d.record.driver = d.driver.summary()

@@ -62,7 +62,7 @@ import pandas as pd
 
 from .params import DESIRED_SPEED_MPS, STEP_S
 from .sumo import baseline
-from .sumo.bridge import sumo_binary
+from .sumo.bridge import SumoBridge
 from .records import is_near_miss
 from .resources import network_path
 from .sumo.network import read_merge_network
@@ -229,19 +229,12 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         work = out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cei-traffic-")))
         work.mkdir(parents=True, exist_ok=True)
         routes, n_cei = write_routes(config, work / "traffic.rou.xml")
-        cmd = [sumo_binary(gui), "-n", frame.net_file, "-r", str(routes), "--step-length", repr(config.step_s),
-               "--collision.action", "warn", "--collision.mingap-factor", "0",  # a collision = an overlap
-               "--seed", str(config.seed % 2**31), "--no-step-log", "true",
-               "--no-warnings", "true", "--end", repr(config.duration_s),
-               *baseline.sumo_options({config.lane_change_model})]
-        if gui:
-            import traci as api
-
-            api.start(cmd + ["--start", "--quit-on-end"])
-        else:
-            import libsumo as api
-
-            api.start(cmd)
+        bridge = SumoBridge(frame, gui=gui, step_s=config.step_s, seed=config.seed % 2**31, route_files=[str(routes)],
+                            extra_args=["--collision.mingap-factor", "0",  # a collision = an overlap
+                                        "--end", repr(config.duration_s),
+                                        *baseline.sumo_options({config.lane_change_model})])
+        bridge.start()
+        api = bridge.api
         plugin, build_s = None, 0.0
         try:
             if use_cei and n_cei:
@@ -263,7 +256,7 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
             if plugin is not None:
                 plugin.detach()
         finally:
-            api.close()
+            bridge.close()
     summary = {
         "config": {k: (dict(v) if k in ("vtype", "cei") else v) for k, v in config.__dict__.items()},
         "cei": bool(use_cei and n_cei),
@@ -288,6 +281,8 @@ class _Stepped:
     collision_pairs: dict
     """``(collider, victim) -> time (s)`` of SUMO's first report of each pair."""
     teleports: int
+    cpu_s: float = math.nan
+    """CPU time of the stepping loop (SUMO, the plugin as its step listener, the counters), s."""
 
     def summary(self, counter: "FlowCounter", area_length_m: float, simulated_s: float, build_s: float) -> dict:
         """The summary entries of a traffic run about SUMO and speed (``counter``: the first area's)."""
@@ -304,6 +299,7 @@ class _Stepped:
             "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in self.collision_pairs.items()],
             "teleports": int(self.teleports),
             "merge_area_length_m": area_length_m,
+            "cpu_s": self.cpu_s,
         }
 
 
@@ -312,7 +308,7 @@ def _step(api, counters: list, more) -> _Stepped:
     counted, every step (one loop for :func:`run_traffic` and :func:`run_sumocfg`)."""
     pairs: dict = {}
     departed = steps = 0
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     while more(steps):
         api.simulationStep()
         steps += 1
@@ -322,12 +318,31 @@ def _step(api, counters: list, more) -> _Stepped:
         for c in api.simulation.getCollisions():
             pairs.setdefault((c.collider, c.victim), round(t, 2))
         departed += api.simulation.getDepartedNumber()
-    wall = time.perf_counter() - t0
-    return _Stepped(steps, wall, departed, pairs, api.simulation.getStartingTeleportNumber())
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    return _Stepped(steps, wall, departed, pairs, api.simulation.getStartingTeleportNumber(), cpu)
+
+
+def _cpu_summary(summary: dict, plugin) -> None:
+    """Where the CPU time of the stepping loop went (``cpu_<phase>_s``, :attr:`CEIPlugin.cpu`;
+    ``cpu_sumo_s``: the rest, SUMO's own step and the flow counters) and how many drivers
+    replanned in the same step (``steps_with_replans``: steps with >= 1, ``steps_with_2_replans``:
+    with >= 2, ``max_replans_per_step``)."""
+    if plugin is None:
+        return
+    for phase, cpu in sorted(plugin.cpu.items()):
+        summary[f"cpu_{phase}_s"] = float(cpu)
+    own = sum(v for k, v in plugin.cpu.items() if k != "driver_solver_wall")
+    summary["cpu_plugin_s"] = float(own)
+    summary["cpu_sumo_s"] = float(summary["cpu_s"] - own)
+    per_step = plugin.replans_per_step
+    summary["steps_with_replans"] = int(sum(n for k, n in per_step.items() if k >= 1))
+    summary["steps_with_2_replans"] = int(sum(n for k, n in per_step.items() if k >= 2))
+    summary["max_replans_per_step"] = int(max(per_step, default=0))
 
 
 def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
     """The plugin's merges as a table; their counts and extremes added to ``summary``."""
+    _cpu_summary(summary, plugin)
     merges = pd.DataFrame(plugin.summary_rows() if plugin is not None else [])
     if plugin is not None and len(merges):
         summary["merges"] = int(len(merges))
@@ -354,7 +369,6 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
     ``out_dir`` writes) the same ``summary.json`` / ``merges.parquet`` as :func:`run_traffic`, the
     flow metrics of the first area under today's names and every area's under ``areas``."""
     from .plugin import CEIPlugin
-    from .sumo.bridge import SumoBridge
     from .sumo.network import read_merge_areas
     from .sumocfg import check_request, read_sumocfg
 
