@@ -1,4 +1,7 @@
-"""Benchmarks (commands, not tests): ``python -m cei_sumo.bench planner | traffic``.
+"""Benchmarks (commands, not tests): ``python -m cei_sumo.bench planner | traffic | optimality``.
+
+``optimality``: recorded replans re-solved by the production planner, a tightly converged IPOPT
+reference and IPOPT at the production tolerance (:mod:`cei_sumo.optimality`).
 
 ``traffic``: steps/s of a traffic scenario (default ``scenarios/traffic.toml``: ~200 SUMO-driven
 vehicles, 5 CEI merges) with the CEI plugin driving the ``cei`` vehicles and with SUMO driving
@@ -121,6 +124,12 @@ def bench_traffic(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench_optimality(args: argparse.Namespace) -> int:
+    from .optimality import main as optimality_main
+
+    return optimality_main(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cei_sumo.bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
@@ -129,6 +138,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     p.set_defaults(func=bench_planner)
+    o = sub.add_parser("optimality", help="plans against a converged reference (cost gap, acceptance, speed-up)")
+    o.add_argument("--seeds", type=int, default=2, help="seeds per condition (default 2)")
+    o.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
+    o.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
+    o.add_argument("--replans", type=int, default=0,
+                   help="re-solve a seeded sample of at least this many replans, every reason kept (default: all)")
+    o.set_defaults(func=_bench_optimality)
     t = sub.add_parser("traffic", help="steps/s of a traffic scenario with and without CEI merging")
     t.add_argument("scenario", nargs="?", default="scenarios/traffic.toml")
     t.set_defaults(func=bench_traffic)

@@ -125,11 +125,6 @@ class CostWeights:
     input block [rad^-2]; scaled to the block length ``h`` by the planner."""
     merge_incentive: float = 1.0
     """``lambda_4``, on the leave-the-merge-lane sigmoid (merging vehicle only)."""
-    accel_brake_overlap: float = 0.1
-    """Small penalty on ``u_a * u_d`` so that using throttle and brake at once is never optimal
-    (even at 0.1, solutions stopped at acceptable iterates had both > 0.05 on 34 % of steps, so
-    the planner also nets the pedals of every
-    solution, see ``planner.net_pedals``)."""
 
 
 @dataclass(frozen=True)

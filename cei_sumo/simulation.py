@@ -255,8 +255,12 @@ def _trace_row(t: float, role: str, cv: ControlledVehicle, sumo_state, params: D
     return row
 
 
-def run(config: RunConfig, frame: MergeFrame | None = None, view=None) -> RunResult:
+def run(config: RunConfig, frame: MergeFrame | None = None, view=None, replan_logs: dict | None = None) -> RunResult:
     """Run one merge in SUMO and return its trace and summary.
+
+    ``replan_logs``: a dict that receives, per CEI role, the list of the driver's recorded
+    replans (:attr:`.driver.CEIDriver.replan_log`; for the optimality benchmark). Recording
+    does not change the run.
 
     ``view`` (:class:`~cei_sumo.sumo.view.ViewOptions`, with ``config.gui``): the sumo-gui view
     follows the pair and shows the drivers' plans, beliefs and risk (:mod:`cei_sumo.sumo.view`);
@@ -278,6 +282,10 @@ def run(config: RunConfig, frame: MergeFrame | None = None, view=None) -> RunRes
         "merge": make_driver("merge", config, params["merge"], rng_merge, states["through"][3]),
         "through": make_driver("through", config, params["through"], rng_through, states["merge"][3]),
     }
+    if replan_logs is not None:
+        for role, driver in drivers.items():
+            if hasattr(driver, "replan_log"):
+                driver.replan_log = replan_logs.setdefault(role, [])
     vehicles = {role: ControlledVehicle(role, drivers[role], states[role], params[role].vehicle) for role in ROLES}
     with tempfile.TemporaryDirectory(prefix="cei-sumo-run-") as tmp:
         return _simulate(config, frame, params, drivers, vehicles, Path(tmp), wall0,

@@ -212,6 +212,25 @@ def test_risk_rows_of_g_equal_the_numpy_risk_formulas_minus_the_bound(through_pl
     np.testing.assert_allclose(ev_cross, rows[2] + bound, rtol=0, atol=1e-9)
 
 
+def test_net_acceleration_input_gives_one_pedal_at_a_time(merge_planner):
+    """The NLP's input is the net acceleration; its pedals are throttle *or* brake, and
+    pack/unpack keep the net value (``a_max u_a - d_max u_d``)."""
+    pl = merge_planner
+    rng = np.random.default_rng(5)
+    own = np.array([LW, 170.0, ALONG, 19.47])
+    inputs = np.column_stack([rng.uniform(0, 1, N), rng.uniform(0, 1, N), rng.uniform(-0.1, 0.1, N)])
+    states = np.vstack([own, simulate(own, inputs)])
+    w = pl.pack(states, inputs)
+    assert w.size == pl.n_w == 2 * N + 4 * N
+    s2, u2 = pl.unpack(w, own)
+    assert np.all(np.minimum(u2[:, 0], u2[:, 1]) == 0.0)  # never both pedals
+    net = VEH.max_accel_mps2 * inputs[:, 0] - VEH.max_decel_mps2 * inputs[:, 1]
+    np.testing.assert_allclose(VEH.max_accel_mps2 * u2[:, 0] - VEH.max_decel_mps2 * u2[:, 1], net, atol=1e-12)
+    np.testing.assert_array_equal(u2[:, 2], inputs[:, 2])
+    # the same net acceleration moves the vehicle the same way
+    np.testing.assert_allclose(simulate(own, u2), states[1:], rtol=0, atol=1e-9)
+
+
 def test_dynamics_rows_vanish_on_a_simulator_rollout(merge_planner):
     pl = merge_planner
     own = np.array([LW - 0.07, 170.0, ALONG, 19.47])
@@ -241,10 +260,11 @@ def test_dynamics_rows_vanish_on_a_blocked_rollout(blocked_planner):
     p, _, _ = paper_merge_problem(pl, BLOCKED)
     p[:4] = own
     g = np.asarray(g_function(pl)(pl.pack(states, inputs), p)).ravel()
-    assert np.max(np.abs(g[: 4 * N])) < 1e-9
+    assert np.max(np.abs(g[: 4 * pl.n_blocks])) < 1e-9  # one dynamics row per block end
     s2, u2 = pl.unpack(pl.pack(states, inputs), own)
-    np.testing.assert_array_equal(u2, inputs)
-    np.testing.assert_array_equal(s2, states)
+    np.testing.assert_allclose(u2, inputs, rtol=0, atol=1e-12)
+    # the points inside each block are the simulator's RK4 steps from the block's start
+    np.testing.assert_allclose(s2, states, rtol=0, atol=1e-9)
 
 
 # -- iteration cap ---------------------------------------------------------------------------------
@@ -277,7 +297,7 @@ def test_iteration_cap_is_obeyed_per_solve_and_is_not_sticky(merge_planner):
 def test_blocked_planner_has_70_blocks_and_holds_each_input_for_5_steps(blocked_planner):
     pl = blocked_planner
     assert pl.block_steps == 5 and pl.n_blocks == 70 and pl.n_points == N
-    assert pl.n_w == 3 * 70 + 4 * N
+    assert pl.n_w == 2 * 70 + 4 * 70  # (net acceleration, steering) and the end state of each block
     p, own, w0 = paper_merge_problem(pl, BLOCKED)
     sol = pl.solve(p, own, w0)
     assert sol.inputs.shape == (N, 3) and sol.states.shape == (N + 1, 4)

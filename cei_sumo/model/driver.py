@@ -90,6 +90,9 @@ class CEIDriver:
         self._row: dict = {}
         self.last_belief: Belief | None = None
         """The belief formed in the last :meth:`step` (read-only, for viewers; not used by the model)."""
+        self.replan_log: list | None = None
+        """Set to a list to record every replan's problem (parameters, initial guesses, belief,
+        reason) and outcome, for ``python -m cei_sumo.bench optimality``; ``None``: off."""
 
     # -- evaluation --------------------------------------------------------------------------
 
@@ -174,15 +177,47 @@ class CEIDriver:
         for label, states, inputs in guesses:
             yield planner.pack(states, inputs), None, label
 
-    def _replan(self, own: np.ndarray, belief: Belief) -> tuple[str, int]:
+    def judge(self, sol, own: np.ndarray, belief: Belief, rho: float):
+        """Whether a solve gives a plan: ``(converged, acceptable, executed states or None)``.
+
+        *Converged*: the solver reports an optimum of eq. (1) under the risk constraints to its
+        tolerance (``ACCEPTED_STATUSES``; a solve stopped by its iteration cap is not).
+        *Acceptable*: the evaluator finds every risk part ``<= rho`` on the plan as it will be
+        executed (its inputs rolled out at 50 Hz by the simulator's own step).
+        """
+        converged = sol.status in ACCEPTED_STATUSES
+        if not np.all(np.isfinite(sol.inputs)):
+            return converged, False, None
+        states = self.rollouts.open_loop(own, sol.inputs)
+        return converged, max(self.evaluate(states[1:], belief)) <= rho, states
+
+    def stop_after(self, label: str, verdict) -> bool:
+        """The pick rule's early stop: a converged, acceptable continued plan is kept at once
+        (the driver refines its current manoeuvre); the tactical guesses are all solved and
+        compared (or, without ``best_of_guesses``, the first converged acceptable one is taken)."""
+        converged, acceptable, _ = verdict
+        return converged and acceptable and (label == "continued" or not self.params.planner.best_of_guesses)
+
+    @staticmethod
+    def pick(tried):
+        """The plan taken from the solves ``[(label, solution, verdict)]`` tried so far:
+        ``(label, solution, states, converged)`` of the lowest-cost converged acceptable one,
+        else of the lowest-cost acceptable unconverged one; ``None`` if no solve is acceptable
+        (the failure path)."""
+        best = None
+        for label, sol, (converged, acceptable, states) in tried:
+            rank = (not converged, sol.cost)
+            if acceptable and (best is None or rank < best[0]):
+                best = (rank, (label, sol, states, converged))
+        return None if best is None else best[1]
+
+    def _replan(self, own: np.ndarray, belief: Belief, reason: str = "") -> tuple[str, int]:
         """Solve for a new plan; fall back to the emergency plan. Returns (status, iterations).
 
-        A solution is acceptable when the evaluator finds every risk part ``<= rho`` on the
-        plan as it will be executed. By default the first converged acceptable solution is
-        taken (guesses in the order of :meth:`_guesses`); with ``best_of_guesses`` all guesses
-        are solved and the lowest-cost acceptable one wins. Either way an acceptable but
-        unconverged solution is the fallback before the emergency plan; it is executed for
-        ``unconverged_plan_s`` only, then replaced by a normal replan.
+        Guesses are tried in the order of :meth:`_guesses`; :meth:`judge` says whether a solve
+        gives a plan, :meth:`stop_after` when to stop trying and :meth:`pick` which plan is taken.
+        An acceptable but unconverged solution is the fallback before the emergency plan; it
+        is executed for ``unconverged_plan_s`` only, then replaced by a normal replan.
         """
         pp = self.params.planner
         rho = self.params.rho
@@ -194,8 +229,13 @@ class CEIDriver:
             cap = pp.first_max_iter
         else:
             cap = pp.retry_max_iter if self.emergency_last else pp.max_iter
-        best = None
-        for w0, lam, label in self._guesses(own, belief):
+        guesses = self._guesses(own, belief)
+        if self.replan_log is not None:
+            guesses = list(guesses)  # all of them, for the record (the same order is tried)
+            record = {"reason": reason, "own": own.copy(), "p": p, "cap": cap, "rho": rho, "params": self.params,
+                      "belief": belief, "guesses": [(label, w0, lam) for w0, lam, label in guesses]}
+        tried = []
+        for w0, lam, label in guesses:
             sol = self.planner.solve(p, own, w0, lam, max_iter=cap)
             self.solves += 1
             self.solve_times_s.append(sol.wall_s)
@@ -203,29 +243,27 @@ class CEIDriver:
             self._row["solver_eval_wall_s"] += sol.eval_wall_s
             self._row["solver_solves"] += 1
             iterations += sol.iterations
-            converged = sol.status in ACCEPTED_STATUSES
-            if not converged:
+            verdict = self.judge(sol, own, belief, rho)
+            if not verdict[0]:
                 self.solver_failures += 1
-            if not np.all(np.isfinite(sol.inputs)):
-                continue
-            states = self.rollouts.open_loop(own, sol.inputs)
-            if max(self.evaluate(states[1:], belief)) > rho:
-                continue
-            rank = (not converged, sol.cost)
-            if best is None or rank < best[0]:
-                best = (rank, sol, states, label)
-            if converged and (label == "continued" or not pp.best_of_guesses):
+            tried.append((label, sol, verdict))
+            if self.stop_after(label, verdict):
                 break
+        best = self.pick(tried)
+        if self.replan_log is not None:
+            record.update(accepted=best is not None, label=best[0] if best else "",
+                          cost=best[1].cost if best else float("nan"))
+            self.replan_log.append(record)
         if best is None:
             self._emergency(own, belief)
             return sol.status, iterations  # the last solve's status
-        (unconverged, _), sol, states, label = best
+        label, sol, states, converged = best
         self.plan_states, self.plan_inputs = states, sol.inputs
         self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])
         self._last_solution = sol
         self._steps_since_solve = 0
         # how long this plan lasts before the plan-end replan (replan_at_plan_end)
-        hold_s = pp.unconverged_plan_s if unconverged else pp.horizon_s
+        hold_s = pp.horizon_s if converged else pp.unconverged_plan_s
         self._plan_life_steps = min(self.n_points, max(1, int(round(hold_s / self.step_s))))
         self.emergency_last = False
         self._row["plan_guess"] = label
@@ -299,7 +337,7 @@ class CEIDriver:
         if must and self.emergency_last and delay > 0 and self.t - self._last_failed_replan_t < delay:
             must = False  # documented option, off by default: wait before retrying
         if must:
-            status, iterations = self._replan(own, belief)
+            status, iterations = self._replan(own, belief, reason)
             if self.emergency_last:
                 self._last_failed_replan_t = self.t
             risk = self.evaluate(self.plan_states[1:], belief)

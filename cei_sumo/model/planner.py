@@ -1,7 +1,7 @@
 """Satisficing planner: the CasADi NLP of eq. (1) under the risk constraints (SPEC section 6).
 
 Multiple shooting over the horizon ``T`` at the simulation step: states ``X`` (4 x N) and
-input blocks ``U`` (3 x M, each held for ``h = block_s``) are decision variables; the
+input blocks ``U`` (2 x M, each held for ``h = block_s``) are decision variables; the
 dynamics are the simulator's own RK4 (:func:`.vehicle.rk4` called with CasADi symbols);
 every plan point carries one inequality per risk part (collision per lane, road boundary,
 lane crossing) ``r <= bound``, the risk formulas being those of :mod:`.risk` (one
@@ -13,8 +13,15 @@ Cost, summed over plan points as an integral over time (``dt`` per point):
 driver only; ``incentive = 1/2 + 1/2 tanh((x - lw)/lw)``, SPEC's reading of eq. 1's
 ``tanh(y)``), plus ``lambda_3 (d^3 phi / dt^3)^2`` with the jerk taken as the third
 difference of the steering angle over input blocks divided by ``h^3`` (the last three
-executed steering angles prepended), integrated over ``h`` per block, plus a tiny
-``u_a u_d`` penalty.
+executed steering angles prepended), integrated over ``h`` per block.
+
+Inputs: one *net* longitudinal acceleration ``a`` (m/s^2, in ``[-d_max, a_max]``) and the
+steering ``u_s`` per block. The vehicle model's two pedals enter the dynamics only through
+``a_max u_a - d_max u_d``, so two pedal variables made the optimum non-unique, and the small
+``u_a u_d`` penalty that picked one (SPEC section 6) was a non-convex term: IPOPT corrected its
+indefinite Hessian in most iterations and stopped far from converged. The plan's pedals are
+read back from ``a`` (throttle *or* brake, :meth:`Planner.unpack`); the trace keeps
+``u_accel`` and ``u_brake``.
 
 Every solve is capped by iterations, never by wall time (determinism).
 """
@@ -38,6 +45,9 @@ from ..params import STEP_S, DriverParams
 from .mathns import CASADI
 from .risk import collision_risk, lane_crossing_risk, road_boundary_risk
 from .vehicle import rk4
+
+N_INPUTS = 2
+"""Decision inputs per block: net acceleration (m/s^2) and steering ``u_s``."""
 
 STATE_HEADING_BOUND_RAD = 0.6
 """Plan headings are kept within this of ``pi/2`` (a lane change needs < 0.15 rad)."""
@@ -69,7 +79,7 @@ class PlanSolution:
     states: np.ndarray
     """``(N + 1, 4)``: the initial state then the ``N`` plan points."""
     inputs: np.ndarray
-    """``(N, 3)`` per-step inputs ``(u_a, u_d, u_s)`` (blocks expanded)."""
+    """``(N, 3)`` per-step pedal inputs ``(u_a, u_d, u_s)`` (blocks expanded; one pedal at a time)."""
     status: str
     iterations: int
     wall_s: float
@@ -82,19 +92,21 @@ class PlanSolution:
     their derivatives: CasADi's ``t_wall_nlp_*`` statistics); the rest is IPOPT and MUMPS."""
 
 
-def net_pedals(inputs: np.ndarray, vehicle) -> np.ndarray:
-    """The same net acceleration with one pedal: ``(u_a, u_d)`` -> throttle *or* brake.
+def net_accel_mps2(inputs: np.ndarray, vehicle) -> np.ndarray:
+    """Net longitudinal acceleration ``a_max u_a - d_max u_d`` of pedal inputs ``(n, 3)``, m/s^2."""
+    return vehicle.max_accel_mps2 * inputs[:, 0] - vehicle.max_decel_mps2 * inputs[:, 1]
 
-    ``v' = a_max u_a - d_max u_d`` depends on the net value only, so this changes nothing in
-    the dynamics or the risks; it removes the small simultaneous throttle and brake that an
-    interior-point solution stopped at an acceptable iterate leaves (both pedals ~1e-2 away
-    from their bound of 0).
+
+def pedals(accel_mps2: np.ndarray, steer: np.ndarray, vehicle) -> np.ndarray:
+    """Pedal inputs ``(n, 3)`` = ``(u_a, u_d, u_s)`` of a net acceleration: throttle *or* brake.
+
+    The inverse of :func:`net_accel_mps2` (the same dynamics and risks), clipped to the
+    pedals' ranges.
     """
-    out = inputs.copy()
-    accel = vehicle.max_accel_mps2 * inputs[:, 0] - vehicle.max_decel_mps2 * inputs[:, 1]
-    out[:, 0] = np.where(accel > 0, accel / vehicle.max_accel_mps2, 0.0)
-    out[:, 1] = np.where(accel < 0, -accel / vehicle.max_decel_mps2, 0.0)
-    return out
+    accel = np.asarray(accel_mps2, dtype=float)
+    u_a = np.clip(np.where(accel > 0, accel / vehicle.max_accel_mps2, 0.0), 0.0, 1.0)
+    u_d = np.clip(np.where(accel < 0, -accel / vehicle.max_decel_mps2, 0.0), 0.0, 1.0)
+    return np.column_stack([u_a, u_d, np.clip(steer, -1.0, 1.0)])
 
 
 class IterationCap(ca.Callback):
@@ -161,8 +173,12 @@ class Planner:
             planner = _SHARED[key] = cls(params, step_s, n_others)
         return planner
 
-    def __init__(self, params: DriverParams, step_s: float = STEP_S, n_others: int = 1):
+    def __init__(self, params: DriverParams, step_s: float = STEP_S, n_others: int = 1,
+                 ipopt_options: dict | None = None):
         """``n_others``: number of other-vehicle slots ``K`` of the NLP (fixed when it is built).
+
+        ``ipopt_options`` override the production IPOPT options (the optimality benchmark's
+        reference solvers); drivers never pass them.
 
         ``K = 1`` is the paper's two-driver problem, unchanged. With ``K > 1`` every extra slot
         adds its own belief parameters (``mu``, ``sigma``, two lane weights, after the
@@ -175,12 +191,15 @@ class Planner:
         self.params = params
         self.step_s = step_s
         self.n_others = int(n_others)
+        self._ipopt_options = dict(ipopt_options or {})
         pp = params.planner
         self.n_points = int(round(pp.horizon_s / step_s))
         self.block_steps = max(1, int(round(pp.block_s / step_s)))
         if abs(self.block_steps * step_s - pp.block_s) > 1e-9:
             raise ValueError(f"planner.block_s: expected a multiple of the step {step_s} s, got {pp.block_s!r}")
         self.n_blocks = -(-self.n_points // self.block_steps)
+        # plan-point index (of states incl. the initial one) at the end of each block
+        self._block_ends = np.minimum((np.arange(self.n_blocks) + 1) * self.block_steps, self.n_points)
         self.t_s = step_s * np.arange(1, self.n_points + 1)
         t0 = time.perf_counter()
         self._build()
@@ -193,8 +212,8 @@ class Planner:
         veh, track, w = p.vehicle, p.track, p.planner.weights
         N, M, nb, dt = self.n_points, self.n_blocks, self.block_steps, self.step_s
         h = nb * dt
-        U = ca.SX.sym("U", 3, M)
-        X = ca.SX.sym("X", 4, N)
+        U = ca.SX.sym("U", N_INPUTS, M)  # (net acceleration m/s^2, u_s) per block
+        X = ca.SX.sym("X", 4, M)  # the state at the end of each block
         x0 = ca.SX.sym("x0", 4)
         mu = ca.SX.sym("mu", 1, N)
         sigma = ca.SX.sym("sigma", 1, N)
@@ -203,13 +222,13 @@ class Planner:
         bound = ca.SX.sym("bound")
         phi_hist = ca.SX.sym("phi_hist", 3)  # last three executed steering angles, rad (oldest first)
 
-        block_of_step = np.minimum(np.arange(N) // nb, M - 1)
-        U_step = U[:, block_of_step.tolist()]
-        X_prev = ca.horzcat(x0, X[:, : N - 1])
-        nxt = rk4(tuple(X_prev[i, :] for i in range(4)), tuple(U_step[i, :] for i in range(3)), veh, dt, CASADI)
-        g_dyn = ca.vertcat(*[X[i, :] - nxt[i] for i in range(4)])
-
-        xp_, yp_, th_ = X[0, :], X[1, :], X[2, :]
+        # Multiple shooting over blocks: inside block b the 50 Hz plan points are the
+        # simulator's RK4 steps from the block's start state under the block's inputs
+        # (expressions); the block's end state is a variable, tied by one dynamics row.
+        points, ends = self._points(x0, X, U)
+        g_dyn = X - ends
+        P = points
+        xp_, yp_, th_ = P[0, :], P[1, :], P[2, :]
         r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
         r_bound = road_boundary_risk(xp_, yp_, track, CASADI)
         r_cross = lane_crossing_risk(xp_, th_, track, CASADI)
@@ -223,15 +242,14 @@ class Planner:
             g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
             g_risk = ca.vertcat(g_risk, g_extra)
 
-        v, th = X[3, :], X[2, :]
+        v, th = P[3, :], P[2, :]
         cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th - p.desired_heading_rad) ** 2)
         if p.is_merging:
             incentive = 0.5 + 0.5 * ca.tanh((xp_ - track.lane_width_m) / track.lane_width_m)
             cost += dt * w.merge_incentive * ca.sum2(incentive)
-        phi = ca.horzcat(phi_hist.T, U[2, :] * veh.max_steer_rad)
+        phi = ca.horzcat(phi_hist.T, U[1, :] * veh.max_steer_rad)
         jerk = (phi[:, 3:] - 3 * phi[:, 2:-1] + 3 * phi[:, 1:-2] - phi[:, :-3]) / h**3
         cost += h * w.steer_jerk * ca.sum2(jerk**2)
-        cost += w.accel_brake_overlap * ca.sum2(U[0, :] * U[1, :])
 
         self._w_sym = ca.vertcat(ca.vec(U), ca.vec(X))
         self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
@@ -249,22 +267,51 @@ class Planner:
         # boundary risk the optimiser otherwise used it to dodge a slower merged vehicle.
         x_max = 2.5 * lw if p.is_merging else lw / 2
         hi_state = [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps]
-        lbw = np.concatenate([np.tile([0.0, 0.0, -1.0], M), np.tile(lo_state, N)])
-        ubw = np.concatenate([np.tile([1.0, 1.0, 1.0], M), np.tile(hi_state, N)])
+        lbw = np.concatenate([np.tile([-veh.max_decel_mps2, -1.0], M), np.tile(lo_state, M)])
+        ubw = np.concatenate([np.tile([veh.max_accel_mps2, 1.0], M), np.tile(hi_state, M)])
         self._lbw, self._ubw = lbw, ubw
         self.n_risk_rows = int(g_risk.shape[0])
-        self._lbg = np.concatenate([np.zeros(4 * N), np.full(self.n_risk_rows * N, -np.inf)])
-        self._ubg = np.zeros((4 + self.n_risk_rows) * N)
+        # v >= 0 is a bound on the block-end states; inside a block the acceleration is
+        # constant, so the speed there lies between the speeds at the block's ends
+        self._lbg = np.concatenate([np.zeros(4 * M), np.full(self.n_risk_rows * N, -np.inf)])
+        self._ubg = np.zeros(4 * M + self.n_risk_rows * N)
+        self._points_fn = ca.Function("points", [self._w_sym, x0], [P])
         nlp = {"x": self._w_sym, "p": self._p_sym, "f": cost, "g": self._g_sym}
         pp = p.planner
         self._cap = IterationCap(self.n_w, self._g_sym.numel(), self._p_sym.numel())
         # IPOPT's own cap is the largest of the per-solve caps; IterationCap sets each solve's.
         common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol)
+        common.update(self._ipopt_options)
         opts = {"ipopt": common, "print_time": False, "error_on_fail": False, "iteration_callback": self._cap}
         self._cold = ca.nlpsol("cold", "ipopt", nlp, opts)
         warm_ipopt = dict(common, warm_start_init_point="yes", mu_init=1e-4, warm_start_bound_push=1e-6,
                           warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6)
         self._warm = ca.nlpsol("warm", "ipopt", nlp, dict(opts, ipopt=warm_ipopt))
+
+    def _points(self, x0, X, U):
+        """Plan points ``(4, N)`` and block-end predictions ``(4, M)`` as expressions.
+
+        Point ``k`` of block ``b`` is ``k`` RK4 steps (:func:`.vehicle.rk4`, the simulator's
+        own integrator) from the state at the block's start (``x0`` or ``X[:, b - 1]``) under
+        the block's inputs; the last point of a block is its predicted end, which the dynamics
+        rows equate to ``X[:, b]``. With one step per block this is plain 50 Hz multiple shooting.
+        """
+        veh, N, nb, dt = self.params.vehicle, self.n_points, self.block_steps, self.step_s
+        cols, ends = [], []
+        for b in range(self.n_blocks):
+            state = tuple(x0[i] if b == 0 else X[i, b - 1] for i in range(4))
+            # the vehicle model's pedals with the net acceleration on the throttle (a_max u_a = a)
+            u = (U[0, b] / veh.max_accel_mps2, 0.0, U[1, b])
+            for _ in range(min(nb, N - b * nb)):
+                state = rk4(state, u, veh, dt, CASADI)
+                cols.append(ca.vertcat(*state))
+            ends.append(cols[-1])
+        # the point expressions use the block-end *variables* at block ends, so that each
+        # point depends only on its own block's start state and inputs
+        idx = [min((b + 1) * nb, N) - 1 for b in range(self.n_blocks)]
+        for b, k in enumerate(idx):
+            cols[k] = X[:, b]
+        return ca.horzcat(*cols), ca.horzcat(*ends)
 
     def _extra_collision_rows(self, xp_, yp_, bound):
         """Collision rows ``(K-1, N)`` of the slots 1..K-1 and their parameter vectors.
@@ -295,17 +342,20 @@ class Planner:
     # -- packing -----------------------------------------------------------------------------
 
     def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
-        """Decision vector from plan states ``(N+1, 4)`` (first = initial) and per-step inputs ``(N, 3)``."""
+        """Decision vector from plan states ``(N+1, 4)`` (first = initial) and per-step pedal
+        inputs ``(N, 3)`` (their net acceleration, :func:`net_accel_mps2`)."""
         blocks = inputs[:: self.block_steps][: self.n_blocks]
-        return np.concatenate([blocks.reshape(-1), states[1:].reshape(-1)])
+        u = np.column_stack([net_accel_mps2(blocks, self.params.vehicle), blocks[:, 2]])
+        return np.concatenate([u.reshape(-1), states[self._block_ends].reshape(-1)])
 
     def unpack(self, w: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Plan states ``(N+1, 4)`` and per-step inputs ``(N, 3)`` from a decision vector."""
+        """Plan states ``(N+1, 4)`` and per-step pedal inputs ``(N, 3)`` from a decision vector."""
         M, N = self.n_blocks, self.n_points
-        blocks = w[: 3 * M].reshape(M, 3)
-        states = np.vstack([x0, w[3 * M :].reshape(N, 4)])
-        inputs = blocks[np.minimum(np.arange(N) // self.block_steps, M - 1)]
-        return states, inputs
+        blocks = w[: N_INPUTS * M].reshape(M, N_INPUTS)
+        points = np.asarray(self._points_fn(w, x0)).T
+        states = np.vstack([x0, points])
+        per_step = blocks[np.minimum(np.arange(N) // self.block_steps, M - 1)]
+        return states, pedals(per_step[:, 0], per_step[:, 1], self.params.vehicle)
 
     def parameters(self, x0, mu, sigma, gamma, bound, phi_hist) -> np.ndarray:
         """The NLP's parameter vector.
@@ -348,16 +398,16 @@ class Planner:
         N, M = self.n_points, self.n_blocks
         if not 0 <= steps < N:
             raise ValueError(f"steps: expected 0 <= steps < {N}, got {steps}")
-        dyn = solution.lam_g[: 4 * N].reshape(N, 4)
-        risk = solution.lam_g[4 * N :].reshape(self.n_risk_rows, N)
-        dyn = np.vstack([dyn[steps:], np.repeat(dyn[-1:], steps, axis=0)])
+        dyn = solution.lam_g[: 4 * M].reshape(M, 4)
+        risk = solution.lam_g[4 * M :].reshape(self.n_risk_rows, N)
         risk = np.hstack([risk[:, steps:], np.repeat(risk[:, -1:], steps, axis=1)])
-        ux = solution.lam_x[: 3 * M].reshape(M, 3)
-        xx = solution.lam_x[3 * M :].reshape(N, 4)
+        ux = solution.lam_x[: N_INPUTS * M].reshape(M, N_INPUTS)
+        xx = solution.lam_x[N_INPUTS * M :].reshape(M, 4)
         bsteps = steps // self.block_steps
         if bsteps:
             ux = np.vstack([ux[bsteps:], np.repeat(ux[-1:], bsteps, axis=0)])
-        xx = np.vstack([xx[steps:], np.repeat(xx[-1:], steps, axis=0)])
+            xx = np.vstack([xx[bsteps:], np.repeat(xx[-1:], bsteps, axis=0)])
+            dyn = np.vstack([dyn[bsteps:], np.repeat(dyn[-1:], bsteps, axis=0)])
         return np.concatenate([ux.reshape(-1), xx.reshape(-1)]), np.concatenate([dyn.reshape(-1), risk.reshape(-1)])
 
     # -- solving -----------------------------------------------------------------------------
@@ -390,7 +440,7 @@ class Planner:
         states, inputs = self.unpack(w, x0)
         return PlanSolution(
             states=states,
-            inputs=net_pedals(np.clip(inputs, [0.0, 0.0, -1.0], [1.0, 1.0, 1.0]), self.params.vehicle),
+            inputs=inputs,
             status=str(stats.get("return_status", "unknown")),
             iterations=int(stats.get("iter_count", -1)),
             wall_s=wall,

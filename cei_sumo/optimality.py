@@ -1,0 +1,181 @@
+"""Are the plans the drivers take converged optima of eq. (1)? (``python -m cei_sumo.bench optimality``)
+
+Replans are recorded in closed-loop runs in SUMO (:attr:`.model.driver.CEIDriver.replan_log`:
+the NLP's parameters, every initial guess the driver tries, the belief, the replan's reason).
+Each recorded replan is then re-solved, from the same initial guesses and with the driver's
+own acceptance and pick rule (:meth:`.model.driver.CEIDriver.pick`), by three solvers:
+
+- ``production``: the shipped planner;
+- ``reference``: IPOPT converged tightly (``tol`` 1e-8, no acceptable-level stop, default
+  scaling, a high iteration cap);
+- ``same tol``: IPOPT converged to the production solver's own tolerance (no early stop), the
+  baseline of the speed-up.
+
+The cost gap of a replan that production and reference both accept is
+``(J_production - J_reference) / max(|J_reference|, 1e-6)``: a production plan may be better
+than the reference (another local optimum), never more than 1e-3 worse.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import statistics
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+REASONS = ("first", "risk", "retry", "plan_end")
+
+REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based", "max_iter": 3000}
+"""The tightly converged reference: IPOPT defaults but for the tolerance and no early stop."""
+REFERENCE_MAX_ITER = 3000
+
+
+def same_tol_ipopt(params) -> dict:
+    """IPOPT at the production planner's tolerance, without the acceptable-level stop."""
+    return {"tol": params.planner.tol, "acceptable_iter": 0, "max_iter": REFERENCE_MAX_ITER}
+
+
+@dataclass
+class Resolved:
+    """One replan re-solved by one solver with the driver's rule."""
+
+    accepted: bool
+    label: str
+    cost: float
+    solve_s: float
+    """Sum of the solve times of the guesses tried (as the driver tries them)."""
+    iterations: int
+
+
+@dataclass
+class Table:
+    rows: dict = field(default_factory=dict)
+
+
+def record(conditions, seeds, max_time_s: float | None = None) -> list[dict]:
+    """Closed-loop runs of the paper's scenario; every CEI replan of both drivers, with its run."""
+    from .simulation import RunConfig, run
+
+    out = []
+    for seed, (gap, dv) in itertools.product(seeds, conditions):
+        logs: dict = {}
+        kwargs = {"max_time_s": max_time_s} if max_time_s else {}
+        run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, **kwargs), replan_logs=logs)
+        for role, replans in logs.items():
+            for i, rec in enumerate(replans):
+                rec.update(role=role, run=f"gap {gap:g} dv {dv:g} seed {seed}", index=i)
+                out.append(rec)
+    return out
+
+
+def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:
+    """Re-solve one recorded replan with ``planner`` and the driver's pick rule."""
+    solve_s, iterations = 0.0, 0
+    tried = []
+    for label, w0, lam in rec["guesses"]:
+        sol = planner.solve(rec["p"], rec["own"], w0, lam, max_iter=cap if cap is not None else rec["cap"])
+        solve_s += sol.wall_s
+        iterations += sol.iterations
+        verdict = driver.judge(sol, rec["own"], rec["belief"], rec["rho"])
+        tried.append((label, sol, verdict))
+        if driver.stop_after(label, verdict):
+            break
+    best = driver.pick(tried)
+    if best is None:
+        return Resolved(False, "", math.nan, solve_s, iterations)
+    label, sol, _, _ = best
+    return Resolved(True, label, sol.cost, solve_s, iterations)
+
+
+def relative_gap(j_prod: float, j_ref: float) -> float:
+    return (j_prod - j_ref) / max(abs(j_ref), 1e-6)
+
+
+def run_benchmark(records: list[dict], out=print) -> int:
+    """Re-solve every record with the three solvers; print the table and the summary line."""
+    from .model.driver import CEIDriver
+    from .model.planner import Planner
+
+    by_role = {}
+    results = {"production": [], "reference": [], "same tol": []}
+    for rec in records:
+        params = rec["params"]
+        key = (rec["role"], params)
+        if key not in by_role:
+            driver = CEIDriver(params, np.random.default_rng(0), 27.8)
+            by_role[key] = {
+                "driver": driver,
+                "production": driver.planner,
+                "reference": Planner(params, ipopt_options=REFERENCE_IPOPT),
+                "same tol": Planner(params, ipopt_options=same_tol_ipopt(params)),
+            }
+        solvers = by_role[key]
+        d = solvers["driver"]
+        for name in results:
+            cap = None if name == "production" else REFERENCE_MAX_ITER
+            results[name].append(resolve(rec, d, solvers[name], cap))
+    return report(records, results, out)
+
+
+def report(records, results, out=print) -> int:
+    prod, ref, same = results["production"], results["reference"], results["same tol"]
+    reasons = [r for r in REASONS if any(rec["reason"] == r for rec in records)]
+    reasons += sorted({rec["reason"] for rec in records} - set(reasons))
+    out(f"{'reason':<10}{'replans':>8}{'accepted prod/ref/same':>24}{'max gap':>10}{'median gap':>12}"
+        f"{'prod ms':>9}{'ref ms':>9}{'same ms':>9}")
+    gaps_all = []
+    for reason in reasons + ["all"]:
+        idx = [i for i, rec in enumerate(records) if reason == "all" or rec["reason"] == reason]
+        both = [i for i in idx if prod[i].accepted and ref[i].accepted]
+        gaps = [relative_gap(prod[i].cost, ref[i].cost) for i in both]
+        if reason == "all":
+            gaps_all = gaps
+        acc = "/".join(str(sum(res[i].accepted for i in idx)) for res in (prod, ref, same))
+
+        def med_ms(res):
+            return 1e3 * statistics.median([res[i].solve_s for i in idx]) if idx else math.nan
+
+        out(f"{reason:<10}{len(idx):>8}{acc:>24}{(max(gaps) if gaps else math.nan):>10.2e}"
+            f"{(statistics.median(gaps) if gaps else math.nan):>12.2e}{med_ms(prod):>9.1f}{med_ms(ref):>9.1f}{med_ms(same):>9.1f}")
+    n = len(records)
+    g = max(gaps_all) if gaps_all else math.nan
+    p_ms = 1e3 * statistics.median([r.solve_s for r in prod])
+    s_ms = 1e3 * statistics.median([r.solve_s for r in same])
+    worse = [(i, relative_gap(prod[i].cost, ref[i].cost)) for i in range(n)
+             if prod[i].accepted and ref[i].accepted and relative_gap(prod[i].cost, ref[i].cost) > 1e-3]
+    for i, gap in sorted(worse, key=lambda t: -t[1])[:10]:
+        rec = records[i]
+        out(f"  worse than the reference by {gap:.2e}: {rec['run']} {rec['role']} replan {rec['index']} "
+            f"({rec['reason']}): production {prod[i].label} {prod[i].cost:.4f}, reference {ref[i].label} {ref[i].cost:.4f}")
+    out(f"accepted: production {sum(r.accepted for r in prod)}, reference {sum(r.accepted for r in ref)}, "
+        f"same tol {sum(r.accepted for r in same)} of {n}")
+    out(f"optimality: {n} replans; max relative cost gap {g:.2e}; median solve {p_ms:.1f} ms vs {s_ms:.1f} ms: "
+        f"speed-up {s_ms / max(p_ms, 1e-9):.1f}x")
+    return 0
+
+
+def select(records: list[dict], n_min: int, rng_seed: int = 0) -> list[dict]:
+    """At least ``n_min`` records (all if fewer), every reason represented, in a seeded order."""
+    rng = np.random.default_rng(rng_seed)
+    by_reason: dict = {}
+    for rec in records:
+        by_reason.setdefault(rec["reason"], []).append(rec)
+    chosen = []
+    for reason, recs in by_reason.items():  # every reason: up to its share, at least one
+        k = max(1, round(n_min * len(recs) / len(records)))
+        order = rng.permutation(len(recs))[:k]
+        chosen += [recs[i] for i in sorted(order)]
+    return chosen
+
+
+def main(args) -> int:
+    t0 = time.perf_counter()
+    records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds))
+    print(f"recorded {len(records)} replans in {time.perf_counter() - t0:.0f} s: "
+          + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))
+    if args.replans and len(records) > args.replans:
+        records = select(records, args.replans)
+    return run_benchmark(records)

@@ -1,0 +1,71 @@
+"""The optimality benchmark (cei_sumo.optimality): recorded replans of a real run in SUMO,
+re-solved by real IPOPT with the driver's own acceptance and pick rule.
+
+- recording changes nothing in the run;
+- re-solving a record with the production planner reproduces the driver's decision exactly
+  (the benchmark applies the driver's rule, not a copy of it);
+- the report's last line has the contract's form, and its gap compares with the reference.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from cei_sumo import optimality
+from cei_sumo.model.driver import CEIDriver
+from cei_sumo.simulation import RunConfig, run
+
+pytestmark = pytest.mark.sumo
+
+CONFIG = RunConfig(gap_m=30.0, dv_kmh=30.0, seed=0, max_time_s=0.1)
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    logs: dict = {}
+    result = run(CONFIG, replan_logs=logs)
+    return result, logs
+
+
+def test_recording_changes_nothing_and_records_every_replan(recorded):
+    result, logs = recorded
+    plain = run(CONFIG)
+    timing = [c for c in plain.trace.columns if "wall" in c]  # wall times differ run to run
+    assert result.trace.drop(columns=timing).equals(plain.trace.drop(columns=timing))
+    for role in ("merge", "through"):
+        n_replans = int(result.trace[result.trace.vehicle == role].replanned.astype(bool).sum())
+        assert n_replans >= 1 and len(logs[role]) == n_replans
+        first = logs[role][0]
+        assert first["reason"] == "first" and first["guesses"] and first["cap"] > 0
+
+
+def test_production_resolve_reproduces_the_drivers_decision(recorded):
+    _, logs = recorded
+    for role, records in logs.items():
+        rec = records[0]
+        driver = CEIDriver(rec["params"], np.random.default_rng(0), 27.8)
+        res = optimality.resolve(rec, driver, driver.planner)
+        assert res.accepted == rec["accepted"]
+        if rec["accepted"]:
+            assert res.label == rec["label"] and res.cost == rec["cost"]
+        assert res.iterations > 0 and res.solve_s > 0.0
+
+
+def test_report_line_and_gap(recorded):
+    _, logs = recorded
+    records = [dict(rec, role=role, run="r", index=i) for role, recs in logs.items() for i, rec in enumerate(recs)]
+    prod = [optimality.Resolved(True, "continued", 101.0, 0.010, 5), optimality.Resolved(False, "", math.nan, 0.5, 30)]
+    ref = [optimality.Resolved(True, "continued", 100.0, 0.100, 50), optimality.Resolved(True, "ahead", 7.0, 0.2, 40)]
+    same = [optimality.Resolved(True, "continued", 100.5, 0.040, 20), optimality.Resolved(False, "", math.nan, 0.3, 9)]
+    lines: list[str] = []
+    optimality.report(records[:2], {"production": prod, "reference": ref, "same tol": same}, out=lines.append)
+    last = lines[-1]
+    m = re.fullmatch(r"optimality: 2 replans; max relative cost gap (\S+); median solve (\S+) ms vs (\S+) ms: speed-up (\S+)x", last)
+    assert m, last
+    assert float(m.group(1)) == pytest.approx(0.01)  # (101 - 100) / 100, the only replan both accept
+    assert float(m.group(2)) == pytest.approx(255.0) and float(m.group(3)) == pytest.approx(170.0)
+    assert any("worse than the reference by 1.00e-02" in line for line in lines)
