@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     p.set_defaults(func=bench_planner)
     o = sub.add_parser("optimality", help="plans against a converged reference (cost gap, acceptance, speed-up)")
-    o.add_argument("--seeds", type=int, default=2, help="seeds per condition (default 2)")
+    o.add_argument("--seeds", type=int, default=3, help="seeds per condition (default 3: about 120 replans)")
     o.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     o.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     o.add_argument("--replans", type=int, default=0,
