@@ -77,8 +77,11 @@ def test_golden_config_is_the_documented_run():
     assert golden.TRACE_PATH.name == "merge_g30_dv30_s7.parquet"
 
 
-def test_golden_run_is_quick(fresh):
-    assert fresh[2] < 30.0, f"the golden run took {fresh[2]:.1f} s wall; pick a quicker seed/condition"
+def test_golden_run_is_short(fresh):
+    """A short run keeps the suite quick. Judged on simulated steps, not wall time (a timed
+    assertion fails on a loaded machine: 30 s wall was exceeded with 4 jobs on 2 cores)."""
+    steps = fresh[1]["steps"]
+    assert steps <= 750, f"the golden run simulates {steps} steps (> 15 s); pick a quicker seed/condition"
 
 
 def test_trace_matches_the_golden_trace(stored, fresh):

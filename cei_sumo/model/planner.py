@@ -296,22 +296,25 @@ class Planner:
         the block's inputs; the last point of a block is its predicted end, which the dynamics
         rows equate to ``X[:, b]``. With one step per block this is plain 50 Hz multiple shooting.
         """
-        veh, N, nb, dt = self.params.vehicle, self.n_points, self.block_steps, self.step_s
-        cols, ends = [], []
-        for b in range(self.n_blocks):
-            state = tuple(x0[i] if b == 0 else X[i, b - 1] for i in range(4))
-            # the vehicle model's pedals with the net acceleration on the throttle (a_max u_a = a)
-            u = (U[0, b] / veh.max_accel_mps2, 0.0, U[1, b])
-            for _ in range(min(nb, N - b * nb)):
-                state = rk4(state, u, veh, dt, CASADI)
-                cols.append(ca.vertcat(*state))
-            ends.append(cols[-1])
-        # the point expressions use the block-end *variables* at block ends, so that each
-        # point depends only on its own block's start state and inputs
-        idx = [min((b + 1) * nb, N) - 1 for b in range(self.n_blocks)]
-        for b, k in enumerate(idx):
-            cols[k] = X[:, b]
-        return ca.horzcat(*cols), ca.horzcat(*ends)
+        veh, N, M, nb, dt = self.params.vehicle, self.n_points, self.n_blocks, self.block_steps, self.step_s
+        # all blocks at once, one row vector per state component: substep j of every block
+        start = ca.horzcat(x0, X[:, : M - 1])
+        state = tuple(start[i, :] for i in range(4))
+        # the vehicle model's pedals with the net acceleration on the throttle (a_max u_a = a)
+        u = (U[0, :] / veh.max_accel_mps2, ca.SX.zeros(1, M), U[1, :])
+        sub = []
+        for _ in range(nb):
+            state = rk4(state, u, veh, dt, CASADI)
+            sub.append(ca.vertcat(*state))
+        last = N - (M - 1) * nb  # steps of the last block (fewer when N is not a multiple of nb)
+        ends = ca.horzcat(sub[-1][:, : M - 1], sub[last - 1][:, M - 1]) if M > 1 else sub[last - 1]
+        cols = []
+        for b in range(M):
+            steps = nb if b < M - 1 else last
+            # the block's last point is the block-end *variable*, so that each point depends
+            # only on its own block's start state and inputs
+            cols += [sub[j][:, b] for j in range(steps - 1)] + [X[:, b]]
+        return ca.horzcat(*cols), ends
 
     def _extra_collision_rows(self, xp_, yp_, bound):
         """Collision rows ``(K-1, N)`` of the slots 1..K-1 and their parameter vectors.
