@@ -106,8 +106,7 @@ from .model.geometry import vehicles_collide
 from .model.multi import DEFAULT_MAX_OTHERS, MultiCEIDriver, OtherVehicle
 from .controller import ControlCore, ControlledVehicle
 from .params import DESIRED_SPEED_MPS, DriverParams, override
-from .model.risk import lateral_reach_m
-from .perception import plan_meets_through_lane, select_others, time_to_collision_s
+from .perception import select_others, time_to_collision_s
 from .records import TTC_WINDOW_S, HandBack, MergeRecord
 from .resources import network_path
 from .sumo.bridge import SumoBridge, net_heading_rad, pose_to_net, poses_to_merge
@@ -521,11 +520,8 @@ class CEIPlugin:
         area = self.areas[d.area]
         lw = area.lane_width_m
         veh = d.params.vehicle
-        meets = None
-        if d.side == "merge":  # the gap its plan merges into (perception.select_others)
-            meets = plan_meets_through_lane(d.driver.plan_states, self.bridge.step_s, lateral_reach_m(lw, veh))
         ids = select_others(d.vehicle_id, d.state, states, lw, self.max_others, self.perception_range_m,
-                            band_left_m=lw / 2 + veh.width_m / 2, meets_through_lane=meets)
+                            band_left_m=lw / 2 + veh.width_m / 2)
         others = [OtherVehicle(vid, np.asarray(states[vid][:4], dtype=float), float(states[vid][4]),
                                (d.area, vid) in self._seen_merging) for vid in ids]
         d.record.max_others = max(d.record.max_others, len(others))

@@ -93,24 +93,12 @@ def longitudinal_probability(y_p, mu, sigma, vehicle: VehicleParams, xp=NUMPY):
     return 0.25 * ((xp.erf(hi) - xp.erf(lo)) + (xp.erf(hi / 3.0) - xp.erf(lo / 3.0)))
 
 
-def lateral_half_width_m(lane_width_m: float, vehicle: VehicleParams) -> float:
-    """``Delta = 0.25 + lw/2 + vw/2`` of eq. (8)'s lateral factor, m: the lateral distance from a
-    lane centre at which ``f_lat = 1/2``."""
-    return 0.25 + 0.5 * lane_width_m + 0.5 * vehicle.width_m
-
-
-def lateral_reach_m(lane_width_m: float, vehicle: VehicleParams) -> float:
-    """Lateral distance from a lane centre beyond which eq. (8)'s ``f_lat`` is below 0.7 %
-    (``Delta + 0.25``): a plan point farther out cannot collide with a vehicle in that lane, m."""
-    return lateral_half_width_m(lane_width_m, vehicle) + 0.25
-
-
 def lateral_factor(x_p, x_lane, vehicle: VehicleParams, track: TrackParams, xp=NUMPY):
     """``f_lat = 1/2 - 1/2 tanh(20 (|x_p - x_lc| - Delta))``, ``Delta = 0.25 + lw/2 + vw/2``.
 
     ``|.|`` is :func:`smooth_abs`.
     """
-    delta = lateral_half_width_m(track.lane_width_m, vehicle)
+    delta = 0.25 + 0.5 * track.lane_width_m + 0.5 * vehicle.width_m
     return 0.5 - 0.5 * xp.tanh(20.0 * (smooth_abs(x_p - x_lane, xp) - delta))
 
 
