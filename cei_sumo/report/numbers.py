@@ -63,13 +63,19 @@ def _finite_mean(values: pd.Series) -> dict:
     return {**_mean(v), "not_closing": int(np.isposinf(v).sum())}
 
 
+def _merges(ok: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """The runs that merged, and of those the behind- and the ahead-merges."""
+    merged = ok[ok["merged"].fillna(False)]
+    behind = merged[merged["merged_first"] == False]  # noqa: E712 (nullable boolean)
+    ahead = merged[merged["merged_first"] == True]  # noqa: E712
+    return merged, behind, ahead
+
+
 def relaxation_numbers(runs: pd.DataFrame) -> dict:
     """The relaxation check and the means of the crossing fields over one set of runs (ok ones
     that merged are used): behind-merges, relaxed among them (:func:`cei_sumo.metrics.relaxed`),
     TTC at and 2 s after the crossing, both speeds at the crossing, behind and ahead."""
-    merged = runs[(runs["status"] == "ok") & runs["merged"].fillna(False)]
-    behind = merged[merged["merged_first"] == False]  # noqa: E712 (nullable boolean)
-    ahead = merged[merged["merged_first"] == True]  # noqa: E712
+    _, behind, ahead = _merges(runs[runs["status"] == "ok"])
     return {
         "behind_merges": len(behind),
         "ahead_merges": len(ahead),
@@ -101,9 +107,7 @@ def group_numbers(runs: pd.DataFrame, relaxation: bool = True) -> dict:
     """The numbers of one group's runs (all statuses); ``relaxation``: the summary has the
     relaxation fields (else ``relaxation`` is None)."""
     ok = runs[runs["status"] == "ok"]
-    merged = ok[ok["merged"].fillna(False)]
-    behind = merged[merged["merged_first"] == False]  # noqa: E712 (nullable boolean)
-    ahead = merged[merged["merged_first"] == True]  # noqa: E712
+    merged, behind, ahead = _merges(ok)
     aborts = ok["lane_change_aborts"].fillna(0)
     out = {
         "runs": len(runs),
