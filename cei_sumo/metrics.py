@@ -29,8 +29,8 @@ TTC_SERIES_WINDOW_S = 5.0
 
 INFINITE_FIELDS = ("ttc_2s_after_crossing_s",)
 """Outcome fields whose ``+inf`` (not closing) differs from null (no crossing). JSON has no
-infinity: the JSON files write it as the string ``"inf"`` (:func:`json_safe_outcome`,
-:func:`float_fields_from_json`). Older fields (``ttc_at_crossing_s``, ...) keep writing null."""
+infinity: the JSON files write it as the string ``"inf"`` (:func:`json_value`,
+:func:`from_json`). Older fields (``ttc_at_crossing_s``, ...) keep writing null."""
 
 THROUGH_SPEED_TOLERANCE_MPS = 0.5
 """The through vehicle *kept its speed* (paper IV-A: "> 700" of 900 runs) when its speed never

@@ -22,15 +22,17 @@ import itertools
 import math
 import statistics
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 REASONS = ("first", "risk", "retry", "plan_end")
 
-REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based", "max_iter": 3000}
-"""The tightly converged reference: IPOPT defaults but for the tolerance and no early stop."""
 REFERENCE_MAX_ITER = 3000
+"""Iteration cap of the reference solves (high: a reference solve is not cut short)."""
+REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based",
+                   "max_iter": REFERENCE_MAX_ITER}
+"""The tightly converged reference: IPOPT defaults but for the tolerance and no early stop."""
 
 
 def same_tol_ipopt(params) -> dict:
@@ -48,11 +50,6 @@ class Resolved:
     solve_s: float
     """Sum of the solve times of the guesses tried (as the driver tries them)."""
     iterations: int
-
-
-@dataclass
-class Table:
-    rows: dict = field(default_factory=dict)
 
 
 def record(conditions, seeds, max_time_s: float | None = None) -> list[dict]:
@@ -79,7 +76,7 @@ def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:
         sol = planner.solve(rec["p"], rec["own"], w0, lam, max_iter=cap if cap is not None else rec["cap"])
         solve_s += sol.wall_s
         iterations += sol.iterations
-        verdict = driver.judge(sol, rec["own"], rec["belief"], rec["rho"])
+        verdict = driver.judge(sol, rec["own"], rec["belief"], rec["params"].rho)
         tried.append((label, sol, verdict))
         if driver.stop_after(label, verdict):
             break

@@ -232,7 +232,7 @@ class CEIDriver:
         guesses = self._guesses(own, belief)
         if self.replan_log is not None:
             guesses = list(guesses)  # all of them, for the record (the same order is tried)
-            record = {"reason": reason, "own": own.copy(), "p": p, "cap": cap, "rho": rho, "params": self.params,
+            record = {"reason": reason, "own": own.copy(), "p": p, "cap": cap, "params": self.params,
                       "belief": belief, "guesses": [(label, w0, lam) for w0, lam, label in guesses]}
         tried = []
         for w0, lam, label in guesses:

@@ -1,7 +1,8 @@
 """Satisficing planner: the CasADi NLP of eq. (1) under the risk constraints (SPEC section 6).
 
-Multiple shooting over the horizon ``T`` at the simulation step: states ``X`` (4 x N) and
-input blocks ``U`` (2 x M, each held for ``h = block_s``) are decision variables; the
+Multiple shooting over the horizon ``T`` at the simulation step: the states at the ends of
+the input blocks ``X`` (4 x M) and the blocks ``U`` (2 x M, each held for ``h = block_s``; by
+default one step, so M = N) are decision variables; the
 dynamics are the simulator's own RK4 (:func:`.vehicle.rk4` called with CasADi symbols);
 every plan point carries one inequality per risk part (collision per lane, road boundary,
 lane crossing) ``r <= bound``, the risk formulas being those of :mod:`.risk` (one
@@ -225,9 +226,8 @@ class Planner:
         # Multiple shooting over blocks: inside block b the 50 Hz plan points are the
         # simulator's RK4 steps from the block's start state under the block's inputs
         # (expressions); the block's end state is a variable, tied by one dynamics row.
-        points, ends = self._points(x0, X, U)
+        P, ends = self._points(x0, X, U)  # plan points (4, N), predicted block ends (4, M)
         g_dyn = X - ends
-        P = points
         xp_, yp_, th_ = P[0, :], P[1, :], P[2, :]
         r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
         r_bound = road_boundary_risk(xp_, yp_, track, CASADI)
