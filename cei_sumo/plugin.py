@@ -97,8 +97,8 @@ import time
 import warnings
 import zlib
 from collections import Counter
-from dataclasses import dataclass, field, replace
-from typing import Iterable, Sequence
+from dataclasses import dataclass, replace
+from typing import Iterable
 
 import numpy as np
 
