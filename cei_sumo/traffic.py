@@ -307,7 +307,7 @@ def _step(api, counters: list, more) -> _Stepped:
     """Step SUMO while ``more(steps so far)``: flow counters updated, collisions and departures
     counted, every step (one loop for :func:`run_traffic` and :func:`run_sumocfg`)."""
     pairs: dict = {}
-    departed = steps = 0
+    departed = steps = teleports = 0
     t0, cpu0 = time.perf_counter(), time.process_time()
     while more(steps):
         api.simulationStep()
@@ -318,8 +318,9 @@ def _step(api, counters: list, more) -> _Stepped:
         for c in api.simulation.getCollisions():
             pairs.setdefault((c.collider, c.victim), round(t, 2))
         departed += api.simulation.getDepartedNumber()
+        teleports += api.simulation.getStartingTeleportNumber()  # those starting in this step
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
-    return _Stepped(steps, wall, departed, pairs, api.simulation.getStartingTeleportNumber(), cpu)
+    return _Stepped(steps, wall, departed, pairs, teleports, cpu)
 
 
 def _cpu_summary(summary: dict, plugin) -> None:

@@ -94,3 +94,27 @@ def test_users_scenario_runs_with_every_ramp_vehicle_cei(tmp_path: Path) -> None
     assert [a["merge_edge_id"] for a in s["areas"]] == ["s1-AddedOnRampEdge"]
     assert "ttc_min_after_crossing_s" in merges and "near_misses" in s
     assert s["real_time_factor"] > 0
+
+
+@pytest.mark.sumo
+def test_teleports_are_counted_over_the_whole_run(tmp_path: Path) -> None:
+    """Two vehicles stopped side by side at the start of the merge area block the motorway; with
+    SUMO's time-to-teleport at 2 s the vehicles waiting at the end of the edge before it teleport,
+    one after the other. The summary counts every teleport of the run (as SUMO's own statistics
+    output does), not those of its last step."""
+    cfg = user_scenario(tmp_path / "user", end_s=40.0)
+    routes = tmp_path / "user" / "r.rou.xml"
+    blockers = "".join(f'  <vehicle id="block{i}" type="car" depart="0" departLane="{i}" departPos="5">'
+                       f'<route edges="s1-AddedOnRampEdge s1"/><stop lane="s1-AddedOnRampEdge_{i}" endPos="6" '
+                       f'duration="1000"/></vehicle>\n' for i in (1, 2))
+    text = routes.read_text()  # departing at 0: before the flows (SUMO wants routes sorted by departure)
+    routes.write_text(text.replace("  <flow", blockers + "  <flow", 1))
+    cfg.write_text(cfg.read_text().replace("</configuration>", '  <processing><time-to-teleport value="2"/></processing>\n'
+                                           '  <output><statistic-output value="stats.xml"/></output>\n</configuration>'))
+    out = tmp_path / "out"
+    assert main(["traffic", "--sumocfg", str(cfg), "--cei-vtype", "merger", "--no-cei", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    import xml.etree.ElementTree as ET
+
+    sumo_total = int(ET.parse(tmp_path / "user" / "stats.xml").getroot().find("teleports").get("total"))
+    assert sumo_total >= 2 and s["teleports"] == sumo_total, (s["teleports"], sumo_total)
