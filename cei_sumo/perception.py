@@ -24,13 +24,28 @@ def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: 
     vehicle ahead in the through lane (leader), the nearest behind in the through lane
     (follower), the nearest in the merge lane (ahead, beside or behind); then, while slots are
     left, the nearest of the rest.
+
+    A vehicle **behind in the driver's own lane** (centre at least its own length behind) is not
+    perceived as a conflict: keeping the gap is its driver's task, as in car following. This is
+    the traffic extension's rule (the paper has one other vehicle, never behind in the same
+    lane at the start): with a CEI vehicle queued behind, a slow merging driver's belief about
+    it (constant speed, spread ``a_c t^2 / 2``) reached through its own position within the
+    horizon whatever the plan, every solve failed and the emergency-plan / retry cycle repeated
+    for as long as the queue stood. The lane is the through lane when ``x < lw/2``, else the
+    merge lane.
     """
     y0 = own[1]
     left = lane_width_m if band_left_m is None else band_left_m
-    near = [(abs(s[1] - y0), vid) for vid, s in candidates.items()
-            if vid != own_id and abs(s[1] - y0) <= range_m and -left <= s[0] <= 2.0 * lane_width_m]
-    near.sort()
     half = lane_width_m / 2.0
+    own_through = own[0] < half
+
+    def behind_in_own_lane(s) -> bool:
+        return (s[0] < half) == own_through and y0 - s[1] >= s[5]
+
+    near = [(abs(s[1] - y0), vid) for vid, s in candidates.items()
+            if vid != own_id and abs(s[1] - y0) <= range_m and -left <= s[0] <= 2.0 * lane_width_m
+            and not behind_in_own_lane(s)]
+    near.sort()
     chosen: list[str] = []
 
     def first(pred):

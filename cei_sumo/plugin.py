@@ -199,6 +199,7 @@ class CEIPlugin:
         self._perceived: list[frozenset[str]] = []
         self._done: set[tuple[str, int]] = set()
         self._pending_jump: dict[str, tuple] = {}
+        self._roads: dict[str, tuple[str, int]] = {}
         self._ttc_watch: dict[str, tuple] = {}
         self._sizes_warned: set[tuple[float, float]] = set()
         self._seen_merging: set[tuple[int, str]] = set()
@@ -367,6 +368,7 @@ class CEIPlugin:
         for vid in api.simulation.getDepartedIDList():
             self._consider(vid)
         raw, roads = self._read()
+        self._roads = roads
         self._arm(roads)
         states = self._in_areas(raw, roads)
         self._measure_jumps(states)
@@ -512,6 +514,7 @@ class CEIPlugin:
     def _decide(self, d: _Driven, states: dict) -> bool:
         """The driver's inputs for the coming step; whether it replanned (solved its NLP)."""
         t0 = time.process_time()
+        self._check_collision(d, states)
         if d.handover_since_s is not None:
             self._handover_inputs(d)
             self._note_crossing(d, states)
@@ -525,11 +528,6 @@ class CEIPlugin:
         others = [OtherVehicle(vid, np.asarray(states[vid][:4], dtype=float), float(states[vid][4]),
                                (d.area, vid) in self._seen_merging) for vid in ids]
         d.record.max_others = max(d.record.max_others, len(others))
-        if not d.record.collision_with:
-            for o in others:
-                if vehicles_collide(d.state, o.state, veh.length_m, veh.width_m):
-                    d.record.collision_with = o.key
-                    break
         t1 = time.process_time()
         d.inputs = np.asarray(d.driver.step_others(d.state, others), dtype=float)
         t2 = time.process_time()
@@ -541,6 +539,19 @@ class CEIPlugin:
         d.calm = d.calm + 1 if calm else 0
         self._note_crossing(d, states)
         return bool(row["replanned"])
+
+    def _check_collision(self, d: _Driven, states: dict) -> None:
+        """Our own overlap check (``MergeRecord.collision_with``, the first one), every step the
+        vehicle is driven, hand-over phase included, against every vehicle of its area's picture
+        (not only the perceived ones), each with its own length."""
+        if d.record.collision_with:
+            return
+        veh = d.params.vehicle
+        for vid, s in states.items():
+            if vid != d.vehicle_id and abs(s[1] - d.state[1]) < 0.5 * (s[5] + veh.length_m) + veh.width_m \
+                    and vehicles_collide(d.state, s, veh.length_m, veh.width_m, float(s[5])):
+                d.record.collision_with = vid
+                return
 
     def _note_crossing(self, d: _Driven, states: dict) -> None:
         half = self.areas[d.area].lane_width_m / 2
@@ -570,15 +581,34 @@ class CEIPlugin:
             target = min(target, veh.getFollowSpeed(vid, v, gap, veh.getSpeed(lid), veh.getDecel(lid), lid))
         return target
 
+    def _required_decel_mps2(self, vid: str, v: float) -> float:
+        """The deceleration that stops ``vid`` closing in on its SUMO leader before the gap is
+        gone: ``c^2 / (2 (g - 0.5 m)) + b_l`` (``c`` closing speed, ``g`` bumper-to-bumper gap,
+        ``b_l`` the leader's current braking), 0 when not closing, m/s^2."""
+        veh = self.api.vehicle
+        leader = veh.getLeader(vid, 200.0)
+        if not leader or not leader[0]:
+            return 0.0
+        lid, gap = leader
+        gap += veh.getMinGap(vid)  # getLeader's gap is net of the follower's minGap
+        closing = v - veh.getSpeed(lid)
+        leader_braking = max(0.0, -veh.getAcceleration(lid))
+        if closing <= 0.0:
+            return leader_braking if gap < 2.0 * v else 0.0
+        return closing * closing / (2.0 * max(gap - 0.5, 0.1)) + leader_braking
+
     def _handover_inputs(self, d: _Driven) -> None:
-        """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently."""
+        """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently (at most
+        ``max_sumo_decel_mps2``), but brake as hard as needed (up to the vehicle's maximum) when
+        the leader brakes or the gap closes faster than that gentle braking can match."""
         from .model.vehicle import pursuit_inputs
 
         params = d.params
         veh, dt = params.vehicle, self.bridge.step_s
         v = float(d.state[3])
-        a = float(np.clip((self._sumo_speed(d.vehicle_id, v) - v) / dt, -self.hand_back_rule.max_sumo_decel_mps2,
-                          veh.max_accel_mps2))
+        decel = max(self.hand_back_rule.max_sumo_decel_mps2, min(self._required_decel_mps2(d.vehicle_id, v),
+                                                                  veh.max_decel_mps2))
+        a = float(np.clip((self._sumo_speed(d.vehicle_id, v) - v) / dt, -decel, veh.max_accel_mps2))
         ua, ud = (a / veh.max_accel_mps2, 0.0) if a >= 0 else (0.0, -a / veh.max_decel_mps2)
         d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
 
@@ -637,7 +667,7 @@ class CEIPlugin:
         rec.driver = d.driver.summary()
         if vid in self.api.vehicle.getIDList():
             self.core.hand_back(vid)
-            self._pending_jump[vid] = (d.state.copy(), self.time_s, d.area, rec)
+            self._pending_jump[vid] = (d.state.copy(), self.time_s, d.area, rec, self._roads.get(vid))
         else:
             self.core.forget(vid)
 
@@ -663,11 +693,17 @@ class CEIPlugin:
                 rec.ttc_min_after_crossing_s = ttc
 
     def _measure_jumps(self, states: list[dict]) -> None:
-        for vid, (s0, t0, area, rec) in list(self._pending_jump.items()):
+        for vid, (s0, t0, area, rec, road0) in list(self._pending_jump.items()):
             del self._pending_jump[vid]
             if vid not in states[area]:
                 continue
-            s1 = states[area][vid]
+            s1 = states[area][vid].copy()
+            road1 = self._roads.get(vid)
+            if road0 and road1 and road0[0] == road1[0] and road0[1] != road1[1]:
+                # SUMO changed lanes in its first step: lane index +1 is one lane width to the
+                # left, towards x < 0 in the merge frame
+                rec.lane_change_at_hand_back = True
+                s1[0] += (road1[1] - road0[1]) * self.areas[area].lane_width_m
             dt = self.time_s - t0
             expect = s0[:2] + s0[3] * dt * np.array([math.cos(s0[2]), math.sin(s0[2])])
             rec.jump_position_m = float(np.hypot(*(s1[:2] - expect)))

@@ -85,9 +85,14 @@ class MergeRecord:
     """Length of the hand-over phase (speed matched to SUMO's) before the hand-back, s."""
     jump_position_m: float = math.nan
     """After hand-back: SUMO's position minus the position extrapolated with the speed and
-    heading at hand-back, one step later (centre, m)."""
+    heading at hand-back, one step later (centre, m). When SUMO's lane-change model changes
+    lanes in that first step (``lane_change_at_hand_back``; LC2013 changes lanes in one step),
+    the lane's offset is taken out: the jump is the hand-back's, not the lane change's."""
     jump_lateral_m: float = math.nan
-    """After hand-back: change of the lateral position ``x`` in that step, m."""
+    """After hand-back: change of the lateral position ``x`` in that step (lane offset taken
+    out, as above), m."""
+    lane_change_at_hand_back: bool = False
+    """SUMO changed the vehicle's lane in its first step after the hand-back (same road)."""
     jump_speed_mps: float = math.nan
     """After hand-back: SUMO's speed minus the speed at hand-back, one step later, m/s."""
     driver: dict = field(default_factory=dict)

@@ -118,17 +118,33 @@ def test_detach_before_take_over_restores_an_armed_vehicle(tmp_path):
         traci.close()
 
 
+def _perceived(x, y):
+    return np.array([x, y, math.pi / 2, 20.0, 0.0, 4.4])  # (x, y, heading, speed, accel, length)
+
+
 def test_select_others_picks_leader_follower_and_merge_lane_neighbour():
     own = np.array([3.5, 100.0, math.pi / 2, 20.0])
     states = {
-        "lead_far": np.array([0.0, 170.0, 0, 0]), "lead": np.array([0.0, 130.0, 0, 0]),
-        "foll": np.array([0.1, 60.0, 0, 0]), "foll_far": np.array([0.0, 20.0, 0, 0]),
-        "beside": np.array([3.4, 96.0, 0, 0]), "ramp": np.array([25.0, 99.0, 0, 0]),
-        "gone": np.array([0.0, 400.0, 0, 0]),
+        "lead_far": _perceived(0.0, 170.0), "lead": _perceived(0.0, 130.0),
+        "foll": _perceived(0.1, 60.0), "foll_far": _perceived(0.0, 20.0),
+        "beside": _perceived(3.4, 96.0), "ramp": _perceived(25.0, 99.0),
+        "gone": _perceived(0.0, 400.0),
     }
     assert select_others("me", own, states, 3.5, 3, 120.0) == ["lead", "foll", "beside"]
     assert select_others("me", own, states, 3.5, 4, 120.0) == ["lead", "foll", "beside", "lead_far"]
     assert select_others("me", own, {"me": own}, 3.5, 3, 120.0) == []
+
+
+def test_a_vehicle_behind_in_the_own_lane_is_not_a_conflict():
+    """Car following: the vehicle queued behind keeps the gap; a vehicle beside (less than its
+    length behind) and vehicles behind in the other lane still count."""
+    merging = np.array([3.5, 100.0, math.pi / 2, 5.0])
+    states = {"queued": _perceived(3.5, 92.0), "through_foll": _perceived(0.0, 80.0), "lead": _perceived(3.5, 130.0)}
+    assert select_others("me", merging, states, 3.5, 3, 120.0) == ["through_foll", "lead"]
+    states["beside"] = _perceived(3.4, 97.0)
+    assert "beside" in select_others("me", merging, states, 3.5, 3, 120.0)
+    merged = np.array([0.0, 100.0, math.pi / 2, 25.0])  # in the through lane: its follower there is not
+    assert select_others("me", merged, states, 3.5, 3, 120.0) == ["beside", "queued", "lead"]
 
 
 def test_plugin_needs_a_selection():

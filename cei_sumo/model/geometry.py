@@ -32,8 +32,10 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-def vehicles_collide(state_a, state_b, length_m: float, width_m: float) -> bool:
-    """Whether two vehicles ``(x, y, heading, ...)`` of the same size overlap."""
+def vehicles_collide(state_a, state_b, length_m: float, width_m: float, length_b_m: float | None = None) -> bool:
+    """Whether two vehicles ``(x, y, heading, ...)`` overlap: both ``length_m`` x ``width_m``,
+    or ``b`` of length ``length_b_m`` when given (traffic: other vehicles have their own size)."""
     ra = rectangle_corners(state_a[0], state_a[1], state_a[2], length_m, width_m)
-    rb = rectangle_corners(state_b[0], state_b[1], state_b[2], length_m, width_m)
+    lb = length_m if length_b_m is None else length_b_m
+    rb = rectangle_corners(state_b[0], state_b[1], state_b[2], lb, width_m)
     return rectangles_overlap(ra, rb)
