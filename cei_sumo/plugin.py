@@ -73,6 +73,19 @@ and its speed follows the speed SUMO's model would choose (``min(getMaxSpeed, ge
 getFollowSpeed)``) at no more than ``max_sumo_decel_mps2`` / the model's acceleration, until 3
 holds (``reason = "merged"`` or, after ``handover_max_s``, ``"handover_timeout"``).
 
+**Car-following guard.** The CEI model's collision risk (eq. 8) is a probability of overlap, so
+a plan that follows a leader in the same lane at a bumper gap of ~1 m is acceptable to it, and a
+leader that brakes (SUMO's drivers dawdle, brake for their own leaders, or brake hard) then meets
+a follower that reacts only once its risk exceeds ``rho`` (measured: a CEI through-lane driver
+behind a 22 m/s SUMO vehicle closed to a 0.2 m gap and overlapped it; a merged CEI vehicle in
+the hand-over phase, braking at 2 m/s^2, ran into a SUMO leader braking at 6.5 m/s^2). Every
+driven step, the inputs (the model's or the hand-over phase's) are checked against the leader
+in the vehicle's lane (SUMO's ``getLeader``): when staying above ``g_min = 2 m + 0.5 s v``
+(:data:`GUARD_GAP_M`, :data:`GUARD_HEADWAY_S`) needs ``c^2 / (2 (g - g_min)) + b_l >=``
+:data:`GUARD_TRIGGER_MPS2` (closing speed ``c``, gap ``g``, the leader's braking ``b_l``) and the
+inputs brake less, the vehicle brakes that hard, up to its maximum. Steering
+stays the model's. ``MergeRecord.guard_steps`` counts these steps.
+
 It is also handed back, whatever its state, when its front comes within ``end_margin_m`` of the
 end of its area (the next area's start or the end of the road; ``reason = "end_of_road"``), when
 a merging vehicle has stood in the merge lane for ``stall_s`` (``reason = "stalled"``: on a short
@@ -133,6 +146,17 @@ class _Driven(ControlledVehicle):
     """Start of the hand-over phase (module docstring), ``None`` before."""
     standing_since_s: float | None = None
     """Since when a merging vehicle stands in the merge lane (``HandBack.stall_s``)."""
+
+
+GUARD_GAP_M = 2.0
+"""Standstill part of the gap to the leader in the own lane that the car-following guard keeps
+(bumper to bumper; SUMO's default ``minGap`` is 2.5 m), m."""
+GUARD_HEADWAY_S = 0.5
+"""Time-headway part of that gap, times the own speed: at 2 m alone a leader braking harder
+than the follower can (SUMO's emergency braking, 9 m/s^2 by default) is not survivable, s."""
+GUARD_TRIGGER_MPS2 = 1.0
+"""The guard steps in once keeping :data:`GUARD_GAP_M` needs at least this braking; below it
+the model's own plan is left to close the gap (its next replans see the leader), m/s^2."""
 
 
 def _listener_base():
@@ -530,6 +554,7 @@ class CEIPlugin:
         d.record.max_others = max(d.record.max_others, len(others))
         t1 = time.process_time()
         d.inputs = np.asarray(d.driver.step_others(d.state, others), dtype=float)
+        self._guard(d)
         t2 = time.process_time()
         row = d.driver.trace()
         self.cpu["perceive"] += t1 - t0
@@ -582,9 +607,11 @@ class CEIPlugin:
         return target
 
     def _required_decel_mps2(self, vid: str, v: float) -> float:
-        """The deceleration that stops ``vid`` closing in on its SUMO leader before the gap is
-        gone: ``c^2 / (2 (g - 0.5 m)) + b_l`` (``c`` closing speed, ``g`` bumper-to-bumper gap,
-        ``b_l`` the leader's current braking), 0 when not closing, m/s^2."""
+        """The deceleration that stops ``vid`` closing in on its leader in its lane (SUMO's
+        ``getLeader``) before the gap is down to ``g_min = GUARD_GAP_M + GUARD_HEADWAY_S v``:
+        ``c^2 / (2 (g - g_min)) + b_l`` (``c`` closing speed, ``g`` bumper-to-bumper gap, ``b_l``
+        the leader's current braking; inside ``g_min``, e.g. after a cut-in, the room is half the
+        gap beyond :data:`GUARD_GAP_M`); 0 when not closing, m/s^2."""
         veh = self.api.vehicle
         leader = veh.getLeader(vid, 200.0)
         if not leader or not leader[0]:
@@ -592,25 +619,41 @@ class CEIPlugin:
         lid, gap = leader
         gap += veh.getMinGap(vid)  # getLeader's gap is net of the follower's minGap
         closing = v - veh.getSpeed(lid)
-        leader_braking = max(0.0, -veh.getAcceleration(lid))
         if closing <= 0.0:
-            return leader_braking if gap < 2.0 * v else 0.0
-        return closing * closing / (2.0 * max(gap - 0.5, 0.1)) + leader_braking
+            return 0.0
+        leader_braking = max(0.0, -veh.getAcceleration(lid))
+        room = max(gap - GUARD_GAP_M - GUARD_HEADWAY_S * v, 0.5 * (gap - GUARD_GAP_M), 0.1)
+        return closing * closing / (2.0 * room) + leader_braking
+
+    def _guard(self, d: _Driven) -> None:
+        """Car-following guard on the model's inputs of this step: when keeping the gap to the
+        leader in the own lane needs at least :data:`GUARD_TRIGGER_MPS2` of braking
+        (:meth:`_required_decel_mps2`) and the inputs give less, brake that hard, up to the
+        vehicle's maximum; steering unchanged. Counted per vehicle
+        (``MergeRecord.guard_steps``)."""
+        veh = d.params.vehicle
+        ua, ud, us = (float(q) for q in d.inputs)
+        a_model = veh.max_accel_mps2 * ua - veh.max_decel_mps2 * ud
+        need = self._required_decel_mps2(d.vehicle_id, float(d.state[3]))
+        decel = min(need, veh.max_decel_mps2)
+        if need >= GUARD_TRIGGER_MPS2 and -decel < a_model:
+            d.inputs = np.array([0.0, decel / veh.max_decel_mps2, us])
+            d.record.guard_steps += 1
 
     def _handover_inputs(self, d: _Driven) -> None:
         """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently (at most
-        ``max_sumo_decel_mps2``), but brake as hard as needed (up to the vehicle's maximum) when
-        the leader brakes or the gap closes faster than that gentle braking can match."""
+        ``max_sumo_decel_mps2``); the car-following guard (:meth:`_guard`) brakes harder when the
+        leader brakes or the gap closes faster than that gentle braking can match."""
         from .model.vehicle import pursuit_inputs
 
         params = d.params
         veh, dt = params.vehicle, self.bridge.step_s
         v = float(d.state[3])
-        decel = max(self.hand_back_rule.max_sumo_decel_mps2, min(self._required_decel_mps2(d.vehicle_id, v),
-                                                                  veh.max_decel_mps2))
-        a = float(np.clip((self._sumo_speed(d.vehicle_id, v) - v) / dt, -decel, veh.max_accel_mps2))
+        a = float(np.clip((self._sumo_speed(d.vehicle_id, v) - v) / dt, -self.hand_back_rule.max_sumo_decel_mps2,
+                          veh.max_accel_mps2))
         ua, ud = (a / veh.max_accel_mps2, 0.0) if a >= 0 else (0.0, -a / veh.max_decel_mps2)
         d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
+        self._guard(d)
 
     def _advance(self, d: _Driven) -> None:
         self.core.advance(d, self.areas[d.area])

@@ -91,6 +91,9 @@ class MergeRecord:
     jump_lateral_m: float = math.nan
     """After hand-back: change of the lateral position ``x`` in that step (lane offset taken
     out, as above), m."""
+    guard_steps: int = 0
+    """Steps in which the plugin's car-following guard braked harder than the model's inputs
+    (the leader in the own lane closing in too fast for them; ``CEIPlugin._guard``)."""
     lane_change_at_hand_back: bool = False
     """SUMO changed the vehicle's lane in its first step after the hand-back (same road)."""
     jump_speed_mps: float = math.nan

@@ -359,6 +359,7 @@ def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
         summary["max_jump_position_m"] = float(merges["jump_position_m"].abs().max())
         summary["max_jump_speed_mps"] = float(merges["jump_speed_mps"].abs().max())
         summary["lane_changes_at_hand_back"] = int(merges["lane_change_at_hand_back"].sum())
+        summary["guard_steps"] = int(merges["guard_steps"].sum())
         summary["solver_time_median_s"] = float(np.nanmedian(merges["solver_time_median_s"]))
         summary["solver_time_max_s"] = float(np.nanmax(merges["solver_time_max_s"]))
     return merges

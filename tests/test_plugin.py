@@ -256,3 +256,39 @@ def test_time_to_collision_in_the_own_lane_only():
     states["foll"] = s(0.0, -10.0, 30.0)  # (10 - 4.4) / 10 = 0.56 s
     assert time_to_collision_s("me", states, 1.75) == pytest.approx(0.56)
     assert math.isnan(time_to_collision_s("beside", states, 1.75))  # alone in the merge lane
+
+
+def test_car_following_guard_behind_a_slower_then_braking_leader(tmp_path):
+    """A CEI vehicle (a through-lane driver: desired 27.8 m/s) catches up with a 22 m/s SUMO
+    leader; at 29.5 s, still driven, its leader brakes at ~6.7 m/s^2 to 2 m/s. Eq. (8) alone let
+    the follower close in until it overlapped the leader at 28.4 s, and the hand-over phase
+    braked at 2 m/s^2 only; with the car-following guard: no overlap, by SUMO's check or ours."""
+    import libsumo as traci
+
+    routes = tmp_path / "follow.rou.xml"
+    routes.write_text(ROUTES.replace('<vType id="cei"', '<vType id="slow" length="4.4" width="1.8" minGap="2.5" '
+                                     'decel="7" emergencyDecel="9" maxSpeed="22" speedFactor="1" sigma="0"/>\n'
+                                     '  <vType id="cei" maxSpeed="27.8" speedFactor="1"').format(vehicles="\n".join([
+        '<vehicle id="lead" type="slow" route="main" depart="0" departSpeed="22" departPos="90"/>',
+        '<vehicle id="c" type="cei" route="main" depart="0" departSpeed="22" departPos="40"/>'])))
+    traci.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(routes), "--step-length", "0.02",
+                 "--collision.action", "warn", "--collision.mingap-factor", "0", "--no-step-log", "true",
+                 "--no-warnings", "true"])
+    try:
+        cei = CEIPlugin(vtypes=["cei"]).attach(traci, listen=True)
+        braked_at, collisions, speeds = None, [], []
+        while traci.simulation.getTime() < 40.0 and (braked_at is None or traci.simulation.getTime() < braked_at + 6):
+            traci.simulationStep()
+            collisions += [(c.collider, c.victim) for c in traci.simulation.getCollisions()]
+            if braked_at is None and "c" in cei.driven and traci.simulation.getTime() >= 29.5:
+                braked_at = traci.simulation.getTime()  # it has caught up (~2 m behind) by then
+                traci.vehicle.slowDown("lead", 2.0, 3.0)  # 22 -> 2 m/s in 3 s
+            if braked_at is not None:
+                speeds.append(traci.vehicle.getSpeed("c"))
+        rec = cei.records["c"]
+        assert braked_at is not None, "the CEI vehicle was no longer driven at 29.5 s"
+        assert not collisions and not rec.collision_with, (collisions, rec.collision_with)
+        assert rec.guard_steps > 0 and max(-np.diff(speeds)) > 2.5 * 0.02
+        cei.detach()
+    finally:
+        traci.close()
