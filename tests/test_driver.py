@@ -373,3 +373,25 @@ def test_the_first_plan_has_its_own_iteration_cap(planners, monkeypatch):
     driver._steps_since_solve = N  # force the plan-end replan on the next step
     driver.step(vehicle.step(own, driver.plan_inputs[0], VEH), other, 0.0)
     assert caps and set(caps) == {params.planner.max_iter}
+
+
+def test_a_step_off_the_plan_rerolls_the_continued_plan_from_the_actual_state(planners, loops):
+    """The paper's loop executes the plan's inputs: its continued plan is only ever shifted. When
+    a step is not the plan's (in traffic the plugin's car-following guard brakes instead), the
+    continued plan is the plan's remaining inputs from where the vehicle actually is, so the
+    evaluator judges what it will do."""
+    assert loops["a"]["drivers"]["merge"].off_plan_steps == 0
+    assert loops["a"]["drivers"]["through"].off_plan_steps == 0
+    params = DriverParams(rho=0.65, communication=NOISE_FREE)
+    own = np.array([0.05, 150.0, ALONG, VD])
+    other = np.array([LW, 60.0, ALONG, 19.5])
+    driver = CEIDriver(params, np.random.default_rng(0), other[3], planner=planners["through"])
+    u = driver.step(own, other, 0.0)
+    braked = np.array([0.0, 0.5, u[2]])  # 3 m/s^2 instead of the plan's input
+    own = vehicle.step(own, braked, VEH)
+    other = vehicle.step(other, np.zeros(3), VEH)
+    driver.step(own, other, 0.0)
+    assert driver.off_plan_steps == 1 and not driver.trace()["replanned"]
+    expected = driver.rollouts.open_loop(own, driver.plan_inputs)
+    np.testing.assert_allclose(driver.plan_states, expected, rtol=0, atol=1e-9)
+    assert driver.plan_states[-1, 1] < own[1] + VD * 7.0  # behind where the unbraked plan ends

@@ -37,6 +37,9 @@ from .risk import risk_per_point
 from .vehicle import CasadiRollouts, clipped_step, pursuit_inputs
 
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+OFF_PLAN_TOL = 1e-6
+"""Largest difference (m, rad, m/s) between the actual state and the plan's prediction for a
+continued plan to be shifted as it is (:meth:`CEIDriver._continue_plan`)."""
 BEHIND_MARGIN_M = 5.0
 """Clearance the ``behind`` initial guess waits for before it merges, m (guess only)."""
 
@@ -77,6 +80,8 @@ class CEIDriver:
         self.tail_target_x_m = 0.0
         self.phi_hist = np.zeros(3)
         self.emergency_last = False
+        self.off_plan_steps = 0
+        """Steps whose continued plan was re-rolled from an actual state off the plan's."""
         self._last_solution = None
         self._steps_since_solve = 0
         self._plan_life_steps = self.n_points
@@ -105,12 +110,23 @@ class CEIDriver:
         return float(col.max()), float(bound.max()), float(cross.max())
 
     def _continue_plan(self, own: np.ndarray) -> None:
-        """Drop the executed step, extend the tail by one hold-speed, hold-lateral step."""
+        """Drop the executed step, extend the tail by one hold-speed, hold-lateral step.
+
+        When the vehicle is not where the plan predicted (more than :data:`OFF_PLAN_TOL` in
+        any state component: in traffic the plugin's car-following guard braked instead of the
+        plan's input), the plan from here is its remaining inputs rolled out from the actual
+        state, so that the evaluator judges what the vehicle will do, not where the old plan
+        would have been. The paper's runs execute the plan's inputs exactly: never re-rolled.
+        """
         last = self.plan_states[-1]
         u = pursuit_inputs(tuple(last), 0.0, 0.0, self.tail_target_x_m, self.params.vehicle, self.params.pure_pursuit)
         new_last = np.array(clipped_step(tuple(last), u, self.params.vehicle, self.step_s), dtype=float)
-        self.plan_states = np.vstack([own, self.plan_states[2:], new_last])
         self.plan_inputs = np.vstack([self.plan_inputs[1:], np.array(u, dtype=float)])
+        if np.max(np.abs(np.asarray(own, dtype=float) - self.plan_states[1])) > OFF_PLAN_TOL:
+            self.off_plan_steps += 1
+            self.plan_states = self.rollouts.open_loop(np.asarray(own, dtype=float), self.plan_inputs)
+        else:
+            self.plan_states = np.vstack([own, self.plan_states[2:], new_last])
 
     # -- planning ----------------------------------------------------------------------------
 
