@@ -154,6 +154,11 @@ GUARD_GAP_M = 2.0
 GUARD_HEADWAY_S = 0.5
 """Time-headway part of that gap, times the own speed: at 2 m alone a leader braking harder
 than the follower can (SUMO's emergency braking, 9 m/s^2 by default) is not survivable, s."""
+SIDE_GUARD_MARGIN_M = 1.0
+"""Longitudinal margin within which a through-lane vehicle counts as beside a merging one, m."""
+SIDE_GUARD_CLEARANCE_M = 0.6
+"""Lateral clearance (centre distance minus the vehicle width) below which a merging vehicle
+is not steered further toward a through-lane vehicle beside it, m."""
 GUARD_TRIGGER_MPS2 = 1.0
 """The guard steps in once keeping :data:`GUARD_GAP_M` needs at least this braking; below it
 the model's own plan is left to close the gap (its next replans see the leader), m/s^2."""
@@ -555,6 +560,8 @@ class CEIPlugin:
         t1 = time.process_time()
         d.inputs = np.asarray(d.driver.step_others(d.state, others), dtype=float)
         self._guard(d)
+        if d.side == "merge":
+            self._side_guard(d, states)
         t2 = time.process_time()
         row = d.driver.trace()
         self.cpu["perceive"] += t1 - t0
@@ -639,6 +646,29 @@ class CEIPlugin:
         if need >= GUARD_TRIGGER_MPS2 and -decel < a_model:
             d.inputs = np.array([0.0, decel / veh.max_decel_mps2, us])
             d.record.guard_steps += 1
+
+    def _side_guard(self, d: _Driven, states: dict) -> None:
+        """Side guard on the model's inputs of this step: a merging vehicle heading toward the
+        through lane while a through-lane vehicle is beside it (bodies overlapping
+        longitudinally, with :data:`SIDE_GUARD_MARGIN_M` to spare) and the lateral clearance
+        between them is below :data:`SIDE_GUARD_CLEARANCE_M` steers back toward the merge-lane
+        centre (pure pursuit) instead; pedals unchanged. Counted in ``guard_steps``."""
+        from .model.vehicle import pure_pursuit_steer
+
+        x, y, th = float(d.state[0]), float(d.state[1]), float(d.state[2])
+        lw = self.areas[d.area].lane_width_m
+        veh = d.params.vehicle
+        if th <= math.pi / 2 or x < 0.0:  # not moving toward the through lane (-x)
+            return
+        for vid, o in states.items():
+            if vid == d.vehicle_id or o[0] >= lw / 2:
+                continue
+            beside = abs(o[1] - y) < 0.5 * (o[5] + veh.length_m) + SIDE_GUARD_MARGIN_M
+            if beside and (x - o[0]) - veh.width_m < SIDE_GUARD_CLEARANCE_M:
+                us = float(pure_pursuit_steer(tuple(d.state), lw, veh, d.params.pure_pursuit))
+                d.inputs = np.array([d.inputs[0], d.inputs[1], us])
+                d.record.guard_steps += 1
+                return
 
     def _handover_inputs(self, d: _Driven) -> None:
         """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently (at most

@@ -292,3 +292,30 @@ def test_car_following_guard_behind_a_slower_then_braking_leader(tmp_path):
         cei.detach()
     finally:
         traci.close()
+
+
+def test_side_guard_keeps_a_merging_vehicle_off_a_through_vehicle_beside_it():
+    """The rule alone (no SUMO): heading toward the through lane with a through-lane vehicle
+    beside and 0.4 m of lateral clearance, the steering is replaced by pursuit of the merge-lane
+    centre (back to +x); with the vehicle 10 m ahead, or more clearance, the inputs stay."""
+    from types import SimpleNamespace
+
+    from cei_sumo.params import DriverParams
+    from cei_sumo.records import MergeRecord
+
+    plugin = CEIPlugin(vtypes=["cei"])
+    plugin.areas = [SimpleNamespace(lane_width_m=3.5)]
+    params = DriverParams(is_merging=True)
+
+    def driven(x):
+        return SimpleNamespace(vehicle_id="m", area=0, params=params, state=np.array([x, 100.0, math.pi / 2 + 0.05, 20.0]),
+                               inputs=np.array([0.2, 0.0, 0.3]), record=MergeRecord("m", "merge"))
+
+    beside = {"t": _perceived(0.0, 101.0)}
+    d = driven(2.2)
+    plugin._side_guard(d, beside)
+    assert d.inputs[2] < 0.0 and d.inputs[:2].tolist() == [0.2, 0.0] and d.record.guard_steps == 1
+    for x, others in ((2.2, {"t": _perceived(0.0, 110.0)}), (3.0, beside)):
+        d = driven(x)
+        plugin._side_guard(d, others)
+        assert d.inputs.tolist() == [0.2, 0.0, 0.3] and d.record.guard_steps == 0
