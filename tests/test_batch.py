@@ -254,10 +254,16 @@ def test_a_run_that_kills_its_worker_is_isolated_and_recorded(tmp_path):
     assert all("WorkerDied" in results[k]["error"] for k in failed)
 
 
+def _interruptible() -> None:
+    # a batch started from a terminal gets SIGINT's default action; a test suite run in the
+    # background (``.ci/run &``) inherits SIGINT ignored, and so would the batch under test
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*args, **kw):
     return subprocess.Popen([sys.executable, "-m", "cei_sumo.cli", "batch", *map(str, args)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, **kw)
+                            start_new_session=True, preexec_fn=_interruptible, **kw)
 
 
 def _wait_for_results(out: Path, n: int, proc, timeout_s: float = 120) -> None:
