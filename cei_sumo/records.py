@@ -92,8 +92,10 @@ class MergeRecord:
     """After hand-back: change of the lateral position ``x`` in that step (lane offset taken
     out, as above), m."""
     guard_steps: int = 0
-    """Steps in which the plugin's car-following guard braked harder than the model's inputs
-    (the leader in the own lane closing in too fast for them; ``CEIPlugin._guard``)."""
+    """Steps in which one of the plugin's guards overrode the model's inputs: the car-following
+    guard braked harder (the leader in the own lane closing in too fast for them;
+    ``CEIPlugin._guard``) or the side guard steered back toward the merge lane (a through-lane
+    vehicle beside; ``CEIPlugin._side_guard``)."""
     lane_change_at_hand_back: bool = False
     """SUMO changed the vehicle's lane in its first step after the hand-back (same road)."""
     jump_speed_mps: float = math.nan
