@@ -187,6 +187,10 @@ class PlannerParams:
     lane and never merged before the run ended."""
     retry_delay_s: float = 0.0
     """Minimum time between two failed replans (0 = off, the paper's rule)."""
+    solver: Literal["ipopt", "fatrop"] = "ipopt"
+    """NLP solver of the drivers' plans: ``ipopt`` (:class:`.model.planner.Planner`, the
+    reference) or ``fatrop`` (:class:`.model.stage_planner.StagePlanner`: the same NLP in
+    stage form for fatrop's structure-exploiting interior point; one input per step only)."""
 
 
 @dataclass(frozen=True)

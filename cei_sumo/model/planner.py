@@ -167,11 +167,19 @@ class Planner:
         drivers that differ only in their risk threshold share one build. A planner keeps no
         state between solves that affects results (warm starts are passed in by the
         driver), so reuse does not change any run's outcome. ``n_others``: see :meth:`__init__`.
+
+        The solver is the one ``planner.solver`` names (``fatrop``: :class:`.stage_planner.StagePlanner`);
+        a ``Planner`` built directly is always IPOPT (the optimality benchmark's reference).
         """
         key = (replace(params, rho=0.0), step_s, n_others)
         planner = _SHARED.get(key)
         if planner is None:
-            planner = _SHARED[key] = cls(params, step_s, n_others)
+            kind = cls
+            if params.planner.solver == "fatrop":
+                from .stage_planner import StagePlanner
+
+                kind = StagePlanner
+            planner = _SHARED[key] = kind(params, step_s, n_others)
         return planner
 
     def __init__(self, params: DriverParams, step_s: float = STEP_S, n_others: int = 1,
@@ -189,6 +197,8 @@ class Planner:
         """
         if int(n_others) < 1:
             raise ValueError(f"n_others: expected an integer >= 1, got {n_others!r}")
+        if params.planner.solver not in ("ipopt", "fatrop"):
+            raise ValueError(f"planner.solver: expected 'ipopt' or 'fatrop', got {params.planner.solver!r}")
         self.params = params
         self.step_s = step_s
         self.n_others = int(n_others)

@@ -1,0 +1,195 @@
+"""The planner's NLP in stage form, solved by fatrop (``planner.solver = "fatrop"``).
+
+The same problem as :class:`.planner.Planner` (eq. 1 under the risk constraints of eqs. 8-10,
+SPEC section 6): the same cost terms, risk formulas, RK4 dynamics, bounds and parameter
+vector. Only the layout differs, so that fatrop's Riccati-based interior-point method can
+exploit the optimal-control structure:
+
+- stage ``k = 0..N``: state ``z_k = (x, y, theta, v, s_{k-1}, s_{k-2}, s_{k-3})``, the
+  vehicle state of plan point ``k`` and the three previous normalised steering inputs (the
+  steering history that eq. 1's jerk term needs becomes part of the state, so that every cost
+  and constraint term depends on one stage only); input ``u_k = (a_k, s_k)`` for ``k < N``;
+- decision vector ``[z_0, u_0, z_1, u_1, ..., z_N]``; ``z_0`` is fixed by its bounds to the
+  initial state and the executed steering history;
+- per stage: the dynamics row ``z_{k+1} - F(z_k, u_k)``, then the risk rows of plan point
+  ``k`` (none at ``k = 0``).
+
+One input per 50 Hz step only (``planner.block_s`` = the step). fatrop in CasADi 3.8.2 takes no
+multipliers (no dual warm start): every solve starts from the primal guess alone, and the
+continued plan's multipliers are ignored. Each iteration cap gets its own solver (fatrop's
+``max_iter`` is fixed when a solver is created), built on first use.
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .mathns import CASADI
+from .planner import STATE_HEADING_BOUND_RAD, Planner, PlanSolution, net_accel_mps2, pedals
+from .risk import lane_crossing_risk, road_boundary_risk
+from .vehicle import rk4
+
+N_STATE = 7
+"""Stage state: vehicle state (4) and the last three normalised steering inputs."""
+N_CONTROL = 2
+"""Stage input: net acceleration (m/s^2) and normalised steering ``u_s``."""
+
+
+class StagePlanner(Planner):
+    """:class:`.planner.Planner`'s NLP in stage form, solved by fatrop (module docstring)."""
+
+    def _build(self) -> None:
+        if self.block_steps != 1:
+            raise ValueError(f"planner.block_s: the fatrop solver takes one input per step "
+                             f"({self.step_s} s), got {self.params.planner.block_s!r}")
+        p = self.params
+        veh, track, w = p.vehicle, p.track, p.planner.weights
+        N, dt = self.n_points, self.step_s
+        Z = ca.SX.sym("Z", N_STATE, N + 1)
+        U = ca.SX.sym("U", N_CONTROL, N)
+        x0 = ca.SX.sym("x0", 4)
+        mu = ca.SX.sym("mu", 1, N)
+        sigma = ca.SX.sym("sigma", 1, N)
+        gamma_through = ca.SX.sym("g_through", 1, N)
+        gamma_merge = ca.SX.sym("g_merge", 1, N)
+        bound = ca.SX.sym("bound")
+        phi_hist = ca.SX.sym("phi_hist", 3)
+
+        start = Z[:, :N]
+        nxt = rk4(tuple(start[i, :] for i in range(4)),
+                  (U[0, :] / veh.max_accel_mps2, ca.SX.zeros(1, N), U[1, :]), veh, dt, CASADI)
+        g_dyn = Z[:, 1:] - ca.vertcat(*nxt, U[1, :], start[4, :], start[5, :])
+        pts = Z[:, 1:]  # plan points 1..N
+        xp_, yp_, th_, v = pts[0, :], pts[1, :], pts[2, :], pts[3, :]
+        r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
+        g_risk = ca.vertcat(r_col - bound, road_boundary_risk(xp_, yp_, track, CASADI) - bound,
+                            lane_crossing_risk(xp_, th_, track, CASADI) - bound)
+        extra_p = []
+        if self.n_others > 1:
+            g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
+            g_risk = ca.vertcat(g_risk, g_extra)
+        # eq. (1), term for term as in Planner._build
+        cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th_ - p.desired_heading_rad) ** 2)
+        if p.is_merging:
+            incentive = 0.5 + 0.5 * ca.tanh((xp_ - track.lane_width_m) / track.lane_width_m)
+            cost += dt * w.merge_incentive * ca.sum2(incentive)
+        jerk = veh.max_steer_rad * (U[1, :] - 3 * start[4, :] + 3 * start[5, :] - start[6, :]) / dt**3
+        cost += dt * w.steer_jerk * ca.sum2(jerk**2)
+
+        nr = int(g_risk.shape[0])
+        self.n_risk_rows = nr
+        lw, hb = track.lane_width_m, STATE_HEADING_BOUND_RAD
+        x_max = 2.5 * lw if p.is_merging else lw / 2
+        lo_z = [-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0, -1.0, -1.0, -1.0]
+        hi_z = [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps, 1.0, 1.0, 1.0]
+        lo_u, hi_u = [-veh.max_decel_mps2, -1.0], [veh.max_accel_mps2, 1.0]
+        w_parts, g_parts, lbw, ubw, lbg, equality = [], [], [], [], [], []
+        for k in range(N + 1):
+            w_parts.append(Z[:, k])
+            lbw += lo_z
+            ubw += hi_z
+            if k < N:
+                w_parts.append(U[:, k])
+                lbw += lo_u
+                ubw += hi_u
+                g_parts.append(g_dyn[:, k])
+                lbg += [0.0] * N_STATE
+                equality += [True] * N_STATE
+            if k > 0:
+                g_parts.append(g_risk[:, k - 1])
+                lbg += [-np.inf] * nr
+                equality += [False] * nr
+        self._w_sym = ca.vertcat(*w_parts)
+        self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
+        self._g_sym = ca.vertcat(*g_parts)
+        self.n_w = self._w_sym.numel()
+        self._lbw, self._ubw = np.array(lbw), np.array(ubw)
+        self._lbg, self._ubg = np.array(lbg), np.zeros(len(lbg))
+        self._equality = equality
+        self._nlp = {"x": self._w_sym, "p": self._p_sym, "f": cost, "g": self._g_sym}
+        self._solvers: dict[int, ca.Function] = {}
+        stride = N_STATE + N_CONTROL
+        self._z_idx = np.array([k * stride + np.arange(N_STATE) for k in range(N + 1)])
+        self._u_idx = np.array([k * stride + N_STATE + np.arange(N_CONTROL) for k in range(N)])
+        self._solver_for(self.params.planner.max_iter)  # build once now, as the IPOPT planner does
+
+    def _solver_for(self, cap: int) -> ca.Function:
+        solver = self._solvers.get(cap)
+        if solver is None:
+            fatrop = {"print_level": 0, "tol": self.params.planner.tol, "max_iter": int(cap)}
+            fatrop.update(self._ipopt_options)
+            opts = {"structure_detection": "auto", "equality": self._equality, "print_time": False,
+                    "error_on_fail": False, "fatrop": fatrop}
+            solver = self._solvers[cap] = ca.nlpsol(f"fatrop_{cap}", "fatrop", self._nlp, opts)
+        return solver
+
+    # -- packing -----------------------------------------------------------------------------
+
+    def _steer_history(self, p: np.ndarray) -> np.ndarray:
+        """The executed steering ``(s_{-1}, s_{-2}, s_{-3})`` (normalised) from a parameter vector."""
+        N = self.n_points
+        phi = p[4 + 4 * N + 1: 4 + 4 * N + 4]  # oldest first, rad
+        return phi[::-1] / self.params.vehicle.max_steer_rad
+
+    def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Decision vector from plan states ``(N+1, 4)`` and per-step pedal inputs ``(N, 3)``.
+
+        The steering history of the first three stages is filled in by :meth:`solve` (from
+        the parameter vector); here it is the plan's own inputs, zero before the plan."""
+        N = self.n_points
+        s = np.r_[np.zeros(3), inputs[:, 2]]
+        w = np.empty(self.n_w)
+        hist = np.column_stack([s[2:N + 3], s[1:N + 2], s[0:N + 1]])  # (s_{k-1}, s_{k-2}, s_{k-3})
+        w[self._z_idx] = np.column_stack([states, hist])
+        w[self._u_idx] = np.column_stack([net_accel_mps2(inputs, self.params.vehicle), inputs[:, 2]])
+        return w
+
+    def unpack(self, w: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = w[self._z_idx]
+        u = w[self._u_idx]
+        states = z[:, :4].copy()
+        states[0] = x0
+        return states, pedals(u[:, 0], u[:, 1], self.params.vehicle)
+
+    def shift_multipliers(self, solution: PlanSolution, steps: int = 1):
+        """``None``: fatrop takes no multipliers (module docstring)."""
+        return None
+
+    # -- solving -----------------------------------------------------------------------------
+
+    def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None, max_iter: int | None = None) -> PlanSolution:
+        """One fatrop solve from the primal guess ``w0`` (``lam`` is ignored), capped at
+        ``max_iter`` iterations (default ``planner.max_iter``)."""
+        hist = self._steer_history(p)
+        w0 = np.array(w0, dtype=float)
+        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        first = np.r_[x0, hist]
+        lbw[self._z_idx[0]] = ubw[self._z_idx[0]] = w0[self._z_idx[0]] = first
+        # the history entries of stages 1 and 2 that reach back before the plan
+        w0[self._z_idx[1][5:7]] = hist[0:2]
+        w0[self._z_idx[2][6]] = hist[0]
+        cap = max_iter if max_iter is not None else self.params.planner.max_iter
+        solver = self._solver_for(cap)
+        t0 = time.perf_counter()
+        sol = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
+        wall = time.perf_counter() - t0
+        stats = solver.stats()
+        self.last_stats = stats
+        w = np.asarray(sol["x"]).ravel()
+        states, inputs = self.unpack(w, x0)
+        status = "Solve_Succeeded" if stats.get("success") else f"fatrop_{stats.get('return_status', 'failed')}"
+        return PlanSolution(
+            states=states,
+            inputs=inputs,
+            status=status,
+            iterations=int(stats.get("iter_count", -1)),
+            wall_s=wall,
+            cost=float(sol["f"]),
+            w=w,
+            lam_x=np.asarray(sol["lam_x"]).ravel(),
+            lam_g=np.asarray(sol["lam_g"]).ravel(),
+            eval_wall_s=float(sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))),
+        )

@@ -1,0 +1,106 @@
+"""The stage-form NLP solved by fatrop (``planner.solver = "fatrop"``), with real solves.
+
+Pinned here:
+
+- it is the same NLP as the IPOPT planner's: on the same plan (a simulator roll-out) the
+  cost and the risk rows are equal, and its dynamics rows vanish;
+- it converges to the tightly converged IPOPT reference's optimum of the paper's merging
+  problem (where the production IPOPT planner's early stop does not);
+- ``Planner.shared`` builds it when ``planner.solver`` says so, and a driver plans with it;
+- a bad solver name and input blocks are refused.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from cei_sumo.model import vehicle
+from cei_sumo.model.driver import CEIDriver
+from cei_sumo.model.planner import Planner
+from cei_sumo.model.stage_planner import StagePlanner
+from cei_sumo.optimality import REFERENCE_IPOPT
+from cei_sumo.params import PlannerParams
+
+from test_planner import LW, MERGE, N, PURSUIT, VD, VEH, paper_merge_problem
+
+FATROP = replace(MERGE, planner=replace(MERGE.planner, solver="fatrop", first_max_iter=300, max_iter=100))
+"""fatrop converges (no early stop) in 50-150 iterations from the tactical guesses: higher caps."""
+
+
+@pytest.fixture(scope="module")
+def stage() -> StagePlanner:
+    return StagePlanner(FATROP)
+
+
+@pytest.fixture(scope="module")
+def reference() -> Planner:
+    return Planner(MERGE, ipopt_options=REFERENCE_IPOPT)
+
+
+def test_same_cost_and_risk_rows_as_the_ipopt_nlp_and_dynamics_rows_vanish(stage, reference):
+    p, own, _ = paper_merge_problem(reference, MERGE)
+    # a plan with real steering (a lane change) and a nonzero executed steering history
+    phi_hist = np.array([0.002, 0.004, 0.005])
+    nr = 4 + 4 * N + 1  # x0, mu, sigma, two lane weights, the bound: then the history
+    p = p.copy()
+    p[nr: nr + 3] = phi_hist
+    states, inputs = vehicle.rollout(own, N, 0.6, 0.0, 0.0, VEH, PURSUIT)
+    states, inputs = states[0], inputs[0]
+    w_ref = reference.pack(states, inputs)
+    w_stage = stage.pack(states, inputs)
+    # the steering history enters the first stages as solve() fills them in
+    hist = phi_hist[::-1] / VEH.max_steer_rad
+    w_stage[stage._z_idx[0]] = np.r_[own, hist]
+    w_stage[stage._z_idx[1][5:7]] = hist[:2]
+    w_stage[stage._z_idx[2][6]] = hist[0]
+    f_ref = float(reference._cold.get_function("nlp_f")(w_ref, p)[0])
+    f_stage = float(ca.Function("f", [stage._w_sym, stage._p_sym], [stage._nlp["f"]])(w_stage, p))
+    assert f_ref > 1.0  # the jerk and speed terms are really there
+    assert f_stage == pytest.approx(f_ref, rel=1e-9)
+    g_stage = np.asarray(ca.Function("g", [stage._w_sym, stage._p_sym], [stage._g_sym])(w_stage, p)).ravel()
+    eq = np.asarray(stage._equality)
+    assert np.max(np.abs(g_stage[eq])) < 1e-9  # the simulator's RK4 and the history shift
+    g_ref = np.asarray(ca.Function("g", [reference._w_sym, reference._p_sym], [reference._g_sym])(w_ref, p)).ravel()
+    risk_ref = g_ref[4 * N:].reshape(3, N).T.ravel()  # per point: collision, boundary, crossing
+    np.testing.assert_allclose(g_stage[~eq], risk_ref, atol=1e-12)
+
+
+def test_fatrop_reaches_the_reference_optimum_of_the_paper_merge(stage, reference):
+    p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=20.0, gap_m=20.0)
+    states, inputs = reference.unpack(w_ipopt, own)
+    ref = reference.solve(p, own, w_ipopt, max_iter=3000)
+    assert ref.status == "Solve_Succeeded"
+    sol = stage.solve(p, own, stage.pack(states, inputs), max_iter=300)
+    assert sol.status == "Solve_Succeeded", sol.status
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-3), (sol.cost, ref.cost)
+    np.testing.assert_allclose(sol.states[:, 1], ref.states[:, 1], atol=0.5)
+    # the plan the driver would execute (its inputs on the simulator) is the solver's plan
+    driver = CEIDriver(FATROP, np.random.default_rng(0), VD, planner=stage)
+    out = driver.rollouts.open_loop(own, sol.inputs)
+    np.testing.assert_allclose(out, sol.states, atol=1e-6)
+
+
+def test_shared_builds_the_solver_the_parameters_name_and_a_driver_plans_with_it(stage):
+    pl = Planner.shared(FATROP)
+    assert isinstance(pl, StagePlanner)
+    assert type(Planner.shared(MERGE)) is Planner
+    driver = CEIDriver(FATROP, np.random.default_rng(0), VD)
+    assert driver.planner is pl
+    own = np.array([LW + 0.05, 170.0, math.pi / 2, VD - 20 / 3.6])
+    other = np.array([0.0, 170.0 - 34.4, math.pi / 2, VD])
+    driver.step(own, other, 0.0)
+    tr = driver.trace()
+    assert tr["replanned"] and not tr["emergency"], tr
+    assert tr["solver_status"] == "Solve_Succeeded"
+
+
+def test_a_bad_solver_and_input_blocks_are_refused():
+    with pytest.raises(ValueError, match="planner.solver"):
+        Planner(replace(MERGE, planner=PlannerParams(solver="snopt")))
+    with pytest.raises(ValueError, match="planner.block_s"):
+        StagePlanner(replace(FATROP, planner=replace(FATROP.planner, block_s=0.1)))
