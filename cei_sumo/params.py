@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, Literal
+from typing import Any, Literal, get_args, get_type_hints
 
 STEP_S = 0.02
 """Simulation and planning step of the paper (50 Hz), s."""
@@ -244,5 +244,8 @@ def override(params: Any, values: dict[str, Any], where: str = "") -> Any:
                 raise ValueError(f"{path}: expected a finite number, got {value!r}")
         elif isinstance(current, str) and not isinstance(value, str):
             raise ValueError(f"{path}: expected a string, got {value!r}")
+        choices = get_args(get_type_hints(type(params)).get(key)) if isinstance(current, str) else ()
+        if choices and value not in choices:
+            raise ValueError(f"{path}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
         changes[key] = value
     return replace(params, **changes)

@@ -229,6 +229,8 @@ BAD = [
     ("[merge.cei]\nbelief = { comfortable_accel_mps2 = 'x' }\n",
      "merge.cei.belief.comfortable_accel_mps2: expected a number, got 'x'"),
     ("[merge.cei]\nbelieff = { comfortable_accel_mps2 = 1 }\n", "merge.cei.belieff: unknown parameter"),
+    ("[merge.cei]\nplanner = { solver = 'snopt' }\n",
+     "merge.cei.planner.solver: expected one of 'ipopt', 'fatrop', got 'snopt'"),
     ("[through.cei]\nrho = 0.5\n", "through.cei.rho: cannot be overridden here (set it with through.rho)"),
     ("[through]\ngap_m = 200\n", "through.gap_m: the through vehicle would start with its rear at y = -36.6 m"),
     ("[through]\ngap_m = 20\ndistance_to_end_m = 160\n", "through.distance_to_end_m: give either"),
