@@ -144,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     o.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     o.add_argument("--replans", type=int, default=0,
                    help="re-solve a seeded sample of at least this many replans, every reason kept (default: all)")
+    o.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt",
+                   help="production solver of the recorded runs and of the re-solves (default: ipopt, the shipped one)")
     o.set_defaults(func=_bench_optimality)
     t = sub.add_parser("traffic", help="steps/s of a traffic scenario with and without CEI merging")
     t.add_argument("scenario", nargs="?", default="scenarios/traffic.toml")

@@ -22,7 +22,7 @@ import itertools
 import math
 import statistics
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -33,6 +33,11 @@ REFERENCE_MAX_ITER = 3000
 REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based",
                    "max_iter": REFERENCE_MAX_ITER}
 """The tightly converged reference: IPOPT defaults but for the tolerance and no early stop."""
+
+
+def ipopt(params):
+    """The same driver parameters with the IPOPT solver (the references' NLP)."""
+    return replace(params, planner=replace(params.planner, solver="ipopt"))
 
 
 def same_tol_ipopt(params) -> dict:
@@ -52,15 +57,19 @@ class Resolved:
     iterations: int
 
 
-def record(conditions, seeds, max_time_s: float | None = None) -> list[dict]:
-    """Closed-loop runs of the paper's scenario; every CEI replan of both drivers, with its run."""
+def record(conditions, seeds, max_time_s: float | None = None, planner_overrides: dict | None = None) -> list[dict]:
+    """Closed-loop runs of the paper's scenario; every CEI replan of both drivers, with its run.
+
+    ``planner_overrides``: ``planner`` parameters of both drivers (e.g. another solver)."""
     from .simulation import RunConfig, run
 
     out = []
+    extra = (("planner", dict(planner_overrides)),) if planner_overrides else ()
     for seed, (gap, dv) in itertools.product(seeds, conditions):
         logs: dict = {}
         kwargs = {"max_time_s": max_time_s} if max_time_s else {}
-        run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, **kwargs), replan_logs=logs)
+        run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, merge_params=extra, through_params=extra, **kwargs),
+            replan_logs=logs)
         for role, replans in logs.items():
             for i, rec in enumerate(replans):
                 rec.update(role=role, run=f"gap {gap:g} dv {dv:g} seed {seed}", index=i)
@@ -72,7 +81,9 @@ def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:
     """Re-solve one recorded replan with ``planner`` and the driver's pick rule."""
     solve_s, iterations = 0.0, 0
     tried = []
-    for label, w0, lam in rec["guesses"]:
+    for (label, w0, lam), plan in zip(rec["guesses"], rec["guess_plans"]):
+        if len(w0) != planner.n_w:  # recorded by a solver with another layout: the same guess
+            w0, lam = planner.pack(*plan), None
         sol = planner.solve(rec["p"], rec["own"], w0, lam, max_iter=cap if cap is not None else rec["cap"])
         solve_s += sol.wall_s
         iterations += sol.iterations
@@ -92,7 +103,10 @@ def relative_gap(j_prod: float, j_ref: float) -> float:
 
 
 def run_benchmark(records: list[dict], out=print) -> int:
-    """Re-solve every record with the three solvers; print the table and the summary line."""
+    """Re-solve every record with the three solvers; print the table and the summary line.
+
+    The production solver is the recording drivers' own (``planner.solver`` of the records'
+    parameters); the two references are always IPOPT (:class:`.model.planner.Planner`)."""
     from .model.driver import CEIDriver
     from .model.planner import Planner
 
@@ -106,8 +120,8 @@ def run_benchmark(records: list[dict], out=print) -> int:
             by_role[key] = {
                 "driver": driver,
                 "production": driver.planner,
-                "reference": Planner(params, ipopt_options=REFERENCE_IPOPT),
-                "same tol": Planner(params, ipopt_options=same_tol_ipopt(params)),
+                "reference": Planner(ipopt(params), ipopt_options=REFERENCE_IPOPT),
+                "same tol": Planner(ipopt(params), ipopt_options=same_tol_ipopt(params)),
             }
         solvers = by_role[key]
         d = solvers["driver"]
@@ -170,7 +184,13 @@ def select(records: list[dict], n_min: int, rng_seed: int = 0) -> list[dict]:
 
 def main(args) -> int:
     t0 = time.perf_counter()
-    records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds))
+    overrides = None
+    if getattr(args, "solver", "ipopt") == "fatrop":
+        from .model.stage_planner import FATROP_CAPS
+
+        overrides = dict(FATROP_CAPS, solver="fatrop")
+        print("production solver: fatrop, " + ", ".join(f"{k} {v}" for k, v in FATROP_CAPS.items()))
+    records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds), planner_overrides=overrides)
     print(f"recorded {len(records)} replans in {time.perf_counter() - t0:.0f} s: "
           + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))
     if args.replans and len(records) > args.replans:

@@ -69,3 +69,24 @@ def test_report_line_and_gap(recorded):
     assert float(m.group(1)) == pytest.approx(0.01)  # (101 - 100) / 100, the only replan both accept
     assert float(m.group(2)) == pytest.approx(255.0) and float(m.group(3)) == pytest.approx(170.0)
     assert any("worse than the reference by 1.00e-02" in line for line in lines)
+
+
+def test_a_solver_with_another_layout_resolves_the_same_guesses(recorded):
+    """``bench optimality --solver fatrop``: recorded IPOPT-layout guesses are re-packed for the
+    stage-form planner as the same plans (states and per-step inputs), then solved by fatrop."""
+    from dataclasses import replace
+
+    from cei_sumo.model.stage_planner import FATROP_CAPS, StagePlanner
+
+    _, logs = recorded
+    rec = logs["through"][0]
+    params = replace(rec["params"], planner=replace(rec["params"].planner, solver="fatrop", **FATROP_CAPS))
+    stage = StagePlanner(params)
+    for (_, w0, _), (states, inputs) in zip(rec["guesses"], rec["guess_plans"]):
+        assert len(w0) != stage.n_w
+        back_states, back_inputs = stage.unpack(stage.pack(states, inputs), rec["own"])
+        np.testing.assert_allclose(back_states, states, atol=1e-12)
+        np.testing.assert_allclose(back_inputs, inputs, atol=1e-12)
+    driver = CEIDriver(params, np.random.default_rng(0), 27.8, planner=stage)
+    res = optimality.resolve(rec, driver, stage)
+    assert res.accepted and res.iterations > 0

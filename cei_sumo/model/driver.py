@@ -249,7 +249,9 @@ class CEIDriver:
         if self.replan_log is not None:
             guesses = list(guesses)  # all of them, for the record (the same order is tried)
             record = {"reason": reason, "own": own.copy(), "p": p, "cap": cap, "params": self.params,
-                      "belief": belief, "guesses": [(label, w0, lam) for w0, lam, label in guesses]}
+                      "belief": belief, "guesses": [(label, w0, lam) for w0, lam, label in guesses],
+                      # the same guesses as plans (states, inputs): for a solver with another layout
+                      "guess_plans": [self.planner.unpack(w0, own) for w0, _, _ in guesses]}
         tried = []
         for w0, lam, label in guesses:
             sol = self.planner.solve(p, own, w0, lam, max_iter=cap)

@@ -32,6 +32,17 @@ from .planner import STATE_HEADING_BOUND_RAD, Planner, PlanSolution, net_accel_m
 from .risk import lane_crossing_risk, road_boundary_risk
 from .vehicle import rk4
 
+FATROP_FLAGS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Search_Direction_Becomes_Too_Small",
+                3: "Stopped_At_Acceptable_Point", 4: "Infeasible_Problem_Detected", 5: "Feasible_Point_Found",
+                6: "Diverging_Iterates", 7: "Error_In_Step_Computation", 8: "Invalid_Option", 9: "Internal_Error"}
+"""fatrop's return flags (its ``IpSolverReturnFlag`` order) under IPOPT's status names, which the driver
+reads. Only ``Solve_Succeeded`` (converged to ``planner.tol``) counts as converged: fatrop's stop at an
+"acceptable" point is not one of IPOPT's accepted statuses."""
+
+FATROP_CAPS = {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20}
+"""Iteration caps for fatrop's converged solves (``planner.*``; the defaults are IPOPT's): replaying
+39 recorded replans, fatrop converged in 7-155 iterations (first plans 63-155, plan-end 7-21)."""
+
 N_STATE = 7
 """Stage state: vehicle state (4) and the last three normalised steering inputs."""
 N_CONTROL = 2
@@ -180,7 +191,8 @@ class StagePlanner(Planner):
         self.last_stats = stats
         w = np.asarray(sol["x"]).ravel()
         states, inputs = self.unpack(w, x0)
-        status = "Solve_Succeeded" if stats.get("success") else f"fatrop_{stats.get('return_status', 'failed')}"
+        flag = stats.get("fatrop", {}).get("return_flag", -1)
+        status = "Solve_Succeeded" if stats.get("success") else FATROP_FLAGS.get(flag, f"fatrop_flag_{flag}")
         return PlanSolution(
             states=states,
             inputs=inputs,
