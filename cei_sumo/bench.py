@@ -38,11 +38,20 @@ def bench_planner(args: argparse.Namespace) -> int:
     from .model.driver import CEIDriver
     from .model.planner import Planner
     from .model.vehicle import step as vehicle_step
-    from .params import DriverParams
+    from .params import DriverParams, override
     from .simulation import RunConfig, run
 
+    extra = ()
+    if args.solver == "fatrop":
+        from .model.stage_planner import FATROP_CAPS, StagePlanner
+
+        extra = (("planner", dict(FATROP_CAPS, solver="fatrop")),)
+        print("solver: fatrop, " + ", ".join(f"{k} {v}" for k, v in FATROP_CAPS.items()))
     t0 = time.perf_counter()
-    Planner(DriverParams(is_merging=True))
+    if args.solver == "fatrop":
+        StagePlanner(override(DriverParams(is_merging=True), dict(extra)))
+    else:
+        Planner(DriverParams(is_merging=True))
     print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")
 
     replans, solves, evals, sim_s, wall_s = [], [], [], 0.0, 0.0
@@ -51,7 +60,7 @@ def bench_planner(args: argparse.Namespace) -> int:
     conditions = list(itertools.product(args.gaps, args.dvs))
     for seed in range(args.seeds):
         for gap, dv in conditions:
-            res = run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed))
+            res = run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, merge_params=extra, through_params=extra))
             tr = res.trace
             rp = tr[tr["replanned"].astype(bool)]
             replans.extend(rp["solver_wall_s"].tolist())
@@ -71,11 +80,11 @@ def bench_planner(args: argparse.Namespace) -> int:
     for reason in sorted(by_reason):
         print(f"  replans for '{reason}': {_percentiles(by_reason[reason])}")
     if iterations:
-        print(f"IPOPT iterations: {iterations} in {sum(replans):.1f} s = {sum(replans) / iterations * 1e3:.2f} ms per iteration")
+        print(f"{args.solver} iterations: {iterations} in {sum(replans):.1f} s = {sum(replans) / iterations * 1e3:.2f} ms per iteration")
     if replans:
         rest = np.asarray(replans) - np.asarray(evals)
         print(f"  of which NLP function evaluations (CasADi): {sum(evals) / sum(replans):.0%}; "
-              f"the rest (IPOPT + MUMPS) per replan: {_percentiles(rest)}")
+              f"the rest (the solver's own work) per replan: {_percentiles(rest)}")
     print(f"runs: {sim_s:.1f} s simulated in {wall_s:.1f} s wall (real-time factor {sim_s / max(wall_s, 1e-9):.2f})")
 
     driver = CEIDriver(DriverParams(rho=0.625, is_merging=True), np.random.default_rng(0), 27.8)
@@ -137,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=1, help="seeds per condition (default 1)")
     p.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
+    p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt",
+                   help="the drivers' solver (default: ipopt, the shipped one); the step timings below use ipopt")
     p.set_defaults(func=bench_planner)
     o = sub.add_parser("optimality", help="plans against a converged reference (cost gap, acceptance, speed-up)")
     o.add_argument("--seeds", type=int, default=3, help="seeds per condition (default 3: about 120 replans)")
