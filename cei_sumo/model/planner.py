@@ -220,18 +220,12 @@ class Planner:
 
     def _build(self) -> None:
         p = self.params
-        veh, track, w = p.vehicle, p.track, p.planner.weights
+        veh, track = p.vehicle, p.track
         N, M, nb, dt = self.n_points, self.n_blocks, self.block_steps, self.step_s
         h = nb * dt
         U = ca.SX.sym("U", N_INPUTS, M)  # (net acceleration m/s^2, u_s) per block
         X = ca.SX.sym("X", 4, M)  # the state at the end of each block
-        x0 = ca.SX.sym("x0", 4)
-        mu = ca.SX.sym("mu", 1, N)
-        sigma = ca.SX.sym("sigma", 1, N)
-        gamma_through = ca.SX.sym("g_through", 1, N)
-        gamma_merge = ca.SX.sym("g_merge", 1, N)
-        bound = ca.SX.sym("bound")
-        phi_hist = ca.SX.sym("phi_hist", 3)  # last three executed steering angles, rad (oldest first)
+        x0, mu, sigma, gamma_through, gamma_merge, bound, phi_hist = self._parameter_symbols()
 
         # Multiple shooting over blocks: inside block b the 50 Hz plan points are the
         # simulator's RK4 steps from the block's start state under the block's inputs
@@ -252,14 +246,9 @@ class Planner:
             g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
             g_risk = ca.vertcat(g_risk, g_extra)
 
-        v, th = P[3, :], P[2, :]
-        cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th - p.desired_heading_rad) ** 2)
-        if p.is_merging:
-            incentive = 0.5 + 0.5 * ca.tanh((xp_ - track.lane_width_m) / track.lane_width_m)
-            cost += dt * w.merge_incentive * ca.sum2(incentive)
         phi = ca.horzcat(phi_hist.T, U[1, :] * veh.max_steer_rad)
         jerk = (phi[:, 3:] - 3 * phi[:, 2:-1] + 3 * phi[:, 1:-2] - phi[:, :-3]) / h**3
-        cost += h * w.steer_jerk * ca.sum2(jerk**2)
+        cost = self._cost(xp_, th_, P[3, :], jerk, h)
 
         self._w_sym = ca.vertcat(ca.vec(U), ca.vec(X))
         self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
@@ -297,6 +286,27 @@ class Planner:
         warm_ipopt = dict(common, warm_start_init_point="yes", mu_init=1e-4, warm_start_bound_push=1e-6,
                           warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6)
         self._warm = ca.nlpsol("warm", "ipopt", nlp, dict(opts, ipopt=warm_ipopt))
+
+    def _parameter_symbols(self):
+        """The NLP's parameters (the order of :meth:`parameters`): initial state, belief of slot 0
+        (mean, spread, through- and merge-lane weights per plan point), bound, and the last three
+        executed steering angles (rad, oldest first)."""
+        N = self.n_points
+        return (ca.SX.sym("x0", 4), ca.SX.sym("mu", 1, N), ca.SX.sym("sigma", 1, N),
+                ca.SX.sym("g_through", 1, N), ca.SX.sym("g_merge", 1, N), ca.SX.sym("bound"),
+                ca.SX.sym("phi_hist", 3))
+
+    def _cost(self, xp_, th_, v, jerk, h):
+        """Eq. (1) summed over the plan points ``(1, N)`` as an integral over time:
+        ``lambda_1 (v - v_d)^2 + lambda_2 (theta - theta_d)^2 + lambda_4 incentive(x)`` per point
+        (``dt`` each; the incentive for the merging driver only) plus ``lambda_3 jerk^2`` per
+        input block (``h`` each; ``jerk`` = the third difference of the steering angle / ``h^3``)."""
+        p, w, dt = self.params, self.params.planner.weights, self.step_s
+        cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th_ - p.desired_heading_rad) ** 2)
+        if p.is_merging:
+            lw = p.track.lane_width_m
+            cost += dt * w.merge_incentive * ca.sum2(0.5 + 0.5 * ca.tanh((xp_ - lw) / lw))
+        return cost + h * w.steer_jerk * ca.sum2(jerk**2)
 
     def _points(self, x0, X, U):
         """Plan points ``(4, N)`` and block-end predictions ``(4, M)`` as expressions.
@@ -448,15 +458,19 @@ class Planner:
         sol = solver(**args)
         wall = time.perf_counter() - t0
         stats = solver.stats()
+        return self._solution(sol, stats, x0, wall, str(stats.get("return_status", "unknown")))
+
+    def _solution(self, sol: dict, stats: dict, x0: np.ndarray, wall_s: float, status: str) -> PlanSolution:
+        """A :class:`PlanSolution` from an ``nlpsol`` result and its statistics."""
         self.last_stats = stats
         w = np.asarray(sol["x"]).ravel()
         states, inputs = self.unpack(w, x0)
         return PlanSolution(
             states=states,
             inputs=inputs,
-            status=str(stats.get("return_status", "unknown")),
+            status=status,
             iterations=int(stats.get("iter_count", -1)),
-            wall_s=wall,
+            wall_s=wall_s,
             cost=float(sol["f"]),
             w=w,
             lam_x=np.asarray(sol["lam_x"]).ravel(),

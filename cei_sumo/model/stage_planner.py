@@ -57,17 +57,11 @@ class StagePlanner(Planner):
             raise ValueError(f"planner.block_s: the fatrop solver takes one input per step "
                              f"({self.step_s} s), got {self.params.planner.block_s!r}")
         p = self.params
-        veh, track, w = p.vehicle, p.track, p.planner.weights
+        veh, track = p.vehicle, p.track
         N, dt = self.n_points, self.step_s
         Z = ca.SX.sym("Z", N_STATE, N + 1)
         U = ca.SX.sym("U", N_CONTROL, N)
-        x0 = ca.SX.sym("x0", 4)
-        mu = ca.SX.sym("mu", 1, N)
-        sigma = ca.SX.sym("sigma", 1, N)
-        gamma_through = ca.SX.sym("g_through", 1, N)
-        gamma_merge = ca.SX.sym("g_merge", 1, N)
-        bound = ca.SX.sym("bound")
-        phi_hist = ca.SX.sym("phi_hist", 3)
+        x0, mu, sigma, gamma_through, gamma_merge, bound, phi_hist = self._parameter_symbols()
 
         start = Z[:, :N]
         nxt = rk4(tuple(start[i, :] for i in range(4)),
@@ -82,13 +76,8 @@ class StagePlanner(Planner):
         if self.n_others > 1:
             g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
             g_risk = ca.vertcat(g_risk, g_extra)
-        # eq. (1), term for term as in Planner._build
-        cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th_ - p.desired_heading_rad) ** 2)
-        if p.is_merging:
-            incentive = 0.5 + 0.5 * ca.tanh((xp_ - track.lane_width_m) / track.lane_width_m)
-            cost += dt * w.merge_incentive * ca.sum2(incentive)
         jerk = veh.max_steer_rad * (U[1, :] - 3 * start[4, :] + 3 * start[5, :] - start[6, :]) / dt**3
-        cost += dt * w.steer_jerk * ca.sum2(jerk**2)
+        cost = self._cost(xp_, th_, v, jerk, dt)  # eq. (1), the IPOPT planner's definition
 
         nr = int(g_risk.shape[0])
         self.n_risk_rows = nr
@@ -188,20 +177,6 @@ class StagePlanner(Planner):
         sol = solver(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
         wall = time.perf_counter() - t0
         stats = solver.stats()
-        self.last_stats = stats
-        w = np.asarray(sol["x"]).ravel()
-        states, inputs = self.unpack(w, x0)
         flag = stats.get("fatrop", {}).get("return_flag", -1)
         status = "Solve_Succeeded" if stats.get("success") else FATROP_FLAGS.get(flag, f"fatrop_flag_{flag}")
-        return PlanSolution(
-            states=states,
-            inputs=inputs,
-            status=status,
-            iterations=int(stats.get("iter_count", -1)),
-            wall_s=wall,
-            cost=float(sol["f"]),
-            w=w,
-            lam_x=np.asarray(sol["lam_x"]).ravel(),
-            lam_g=np.asarray(sol["lam_g"]).ravel(),
-            eval_wall_s=float(sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))),
-        )
+        return self._solution(sol, stats, x0, wall, status)
