@@ -70,6 +70,20 @@ def test_baselines_share_the_papers_seeds_and_cells():
                                                                     twin.config.seed)
 
 
+def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
+    paper = load_scenario(SCENARIOS / "paper.toml")
+    conv = load_scenario(SCENARIOS / "paper-converged.toml")
+    assert [r.run_id for r in conv.runs] == [r.run_id for r in paper.runs]
+    for r, twin in zip(conv.runs, paper.runs):
+        assert (r.config.gap_m, r.config.dv_kmh, r.config.seed, r.config.rho_merge, r.config.rho_through) == (
+            twin.config.gap_m, twin.config.dv_kmh, twin.config.seed, twin.config.rho_merge, twin.config.rho_through)
+    for role in ("merge", "through"):
+        pp = conv.runs[0].config.driver_params(role).planner
+        assert (pp.solver, pp.constraint_fraction, pp.first_max_iter, pp.max_iter, pp.retry_max_iter) == (
+            "fatrop", 0.6, 300, 100, 20)
+        assert paper.runs[0].config.driver_params(role).planner.solver == "ipopt"
+
+
 # -- expansion, run ids, seeds ----------------------------------------------------------------
 
 def test_run_ids_sort_in_expansion_order_and_are_unique():
