@@ -35,8 +35,9 @@ from .vehicle import rk4
 FATROP_FLAGS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Search_Direction_Becomes_Too_Small",
                 3: "Stopped_At_Acceptable_Point", 4: "Infeasible_Problem_Detected", 5: "Feasible_Point_Found",
                 6: "Diverging_Iterates", 7: "Error_In_Step_Computation", 8: "Invalid_Option", 9: "Internal_Error"}
-"""fatrop's return flags (its ``IpSolverReturnFlag`` order) under IPOPT's status names, which the driver
-reads. Only ``Solve_Succeeded`` (converged to ``planner.tol``) counts as converged: fatrop's stop at an
+"""fatrop's return flags (``stats["fatrop"]["return_flag"]``, in the order of its ``IpSolverReturnFlag``;
+checked on CasADi 3.8.2's fatrop: 1 at the iteration cap, 4 on local infeasibility) under IPOPT's
+status names, which the driver reads. Only ``Solve_Succeeded`` (converged to ``planner.tol``) counts as converged: fatrop's stop at an
 "acceptable" point is not one of IPOPT's accepted statuses."""
 
 FATROP_CAPS = {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20}
