@@ -41,17 +41,14 @@ def bench_planner(args: argparse.Namespace) -> int:
     from .params import DriverParams, override
     from .simulation import RunConfig, run
 
-    extra = ()
+    extra, kind = (), Planner
     if args.solver == "fatrop":
-        from .model.stage_planner import FATROP_CAPS, StagePlanner
+        from .model.stage_planner import FATROP_PLANNER, StagePlanner
 
-        extra = (("planner", dict(FATROP_CAPS, solver="fatrop")),)
-        print("solver: fatrop, " + ", ".join(f"{k} {v}" for k, v in FATROP_CAPS.items()))
+        extra, kind = (("planner", FATROP_PLANNER),), StagePlanner
+        print("planner: " + ", ".join(f"{k} {v}" for k, v in FATROP_PLANNER.items()))
     t0 = time.perf_counter()
-    if args.solver == "fatrop":
-        StagePlanner(override(DriverParams(is_merging=True), dict(extra)))
-    else:
-        Planner(DriverParams(is_merging=True))
+    kind(override(DriverParams(is_merging=True), dict(extra)))
     print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")
 
     replans, solves, evals, sim_s, wall_s = [], [], [], 0.0, 0.0

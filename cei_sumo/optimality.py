@@ -186,10 +186,9 @@ def main(args) -> int:
     t0 = time.perf_counter()
     overrides = None
     if getattr(args, "solver", "ipopt") == "fatrop":
-        from .model.stage_planner import FATROP_CAPS
+        from .model.stage_planner import FATROP_PLANNER as overrides
 
-        overrides = dict(FATROP_CAPS, solver="fatrop")
-        print("production solver: fatrop, " + ", ".join(f"{k} {v}" for k, v in FATROP_CAPS.items()))
+        print("production planner: " + ", ".join(f"{k} {v}" for k, v in overrides.items()))
     records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds), planner_overrides=overrides)
     print(f"recorded {len(records)} replans in {time.perf_counter() - t0:.0f} s: "
           + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))

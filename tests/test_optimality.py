@@ -76,11 +76,11 @@ def test_a_solver_with_another_layout_resolves_the_same_guesses(recorded):
     stage-form planner as the same plans (states and per-step inputs), then solved by fatrop."""
     from dataclasses import replace
 
-    from cei_sumo.model.stage_planner import FATROP_CAPS, StagePlanner
+    from cei_sumo.model.stage_planner import FATROP_PLANNER, StagePlanner
 
     _, logs = recorded
     rec = logs["through"][0]
-    params = replace(rec["params"], planner=replace(rec["params"].planner, solver="fatrop", **FATROP_CAPS))
+    params = replace(rec["params"], planner=replace(rec["params"].planner, **FATROP_PLANNER))
     stage = StagePlanner(params)
     for (_, w0, _), (states, inputs) in zip(rec["guesses"], rec["guess_plans"]):
         assert len(w0) != stage.n_w

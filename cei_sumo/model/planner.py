@@ -32,6 +32,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass, replace
+from typing import get_args, get_type_hints
 
 # One BLAS thread for IPOPT's linear algebra (MUMPS): the KKT systems here are small and banded,
 # and a batch runs one simulation per core. Replaying 132 recorded solves on this 2-core machine
@@ -42,10 +43,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import casadi as ca  # noqa: E402
 import numpy as np
 
-from ..params import STEP_S, DriverParams
+from ..params import STEP_S, DriverParams, PlannerParams
 from .mathns import CASADI
 from .risk import collision_risk, lane_crossing_risk, road_boundary_risk
 from .vehicle import rk4
+
+SOLVERS = get_args(get_type_hints(PlannerParams)["solver"])
+"""The values of ``planner.solver``."""
 
 N_INPUTS = 2
 """Decision inputs per block: net acceleration (m/s^2) and steering ``u_s``."""
@@ -197,8 +201,9 @@ class Planner:
         """
         if int(n_others) < 1:
             raise ValueError(f"n_others: expected an integer >= 1, got {n_others!r}")
-        if params.planner.solver not in ("ipopt", "fatrop"):
-            raise ValueError(f"planner.solver: expected 'ipopt' or 'fatrop', got {params.planner.solver!r}")
+        if params.planner.solver not in SOLVERS:
+            raise ValueError(f"planner.solver: expected one of {', '.join(map(repr, SOLVERS))}, "
+                             f"got {params.planner.solver!r}")
         self.params = params
         self.step_s = step_s
         self.n_others = int(n_others)
@@ -219,8 +224,7 @@ class Planner:
     # -- construction ------------------------------------------------------------------------
 
     def _build(self) -> None:
-        p = self.params
-        veh, track = p.vehicle, p.track
+        veh = self.params.vehicle
         N, M, nb, dt = self.n_points, self.n_blocks, self.block_steps, self.step_s
         h = nb * dt
         U = ca.SX.sym("U", N_INPUTS, M)  # (net acceleration m/s^2, u_s) per block
@@ -233,41 +237,20 @@ class Planner:
         P, ends = self._points(x0, X, U)  # plan points (4, N), predicted block ends (4, M)
         g_dyn = X - ends
         xp_, yp_, th_ = P[0, :], P[1, :], P[2, :]
-        r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
-        r_bound = road_boundary_risk(xp_, yp_, track, CASADI)
-        r_cross = lane_crossing_risk(xp_, th_, track, CASADI)
-        # Collision: one inequality per point on the *sum* over the two lanes. The evaluator
-        # takes the max over lanes (eq. 8); sum >= max, so a plan the optimiser accepts is
-        # never judged riskier by the evaluator, and the NLP has 3N instead of 4N risk rows
-        # (in practice one lane's term is ~0 at every point: f_lat of the other lane).
-        g_risk = ca.vertcat(r_col - bound, r_bound - bound, r_cross - bound)
-        extra_p = []
-        if self.n_others > 1:
-            g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
-            g_risk = ca.vertcat(g_risk, g_extra)
+        params = (x0, mu, sigma, gamma_through, gamma_merge, bound, phi_hist)
+        g_risk, extra_p = self._risk_rows(xp_, yp_, th_, *params[1:6])
 
         phi = ca.horzcat(phi_hist.T, U[1, :] * veh.max_steer_rad)
         jerk = (phi[:, 3:] - 3 * phi[:, 2:-1] + 3 * phi[:, 1:-2] - phi[:, :-3]) / h**3
         cost = self._cost(xp_, th_, P[3, :], jerk, h)
 
         self._w_sym = ca.vertcat(ca.vec(U), ca.vec(X))
-        self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
+        self._p_sym = self._parameter_vector(params, extra_p)
         self._g_sym = ca.vertcat(ca.vec(g_dyn), ca.vec(g_risk.T))
         self.n_w = self._w_sym.numel()
-        # State bounds keep IPOPT's steps on a plausible road (the risks are the model's
-        # constraints; these only cut off regions where their sigmoids are flat): lateral
-        # within one lane width beyond the road, heading within STATE_HEADING_BOUND_RAD of
-        # the road direction, 0 <= v <= 2 v_d.
-        lw = track.lane_width_m
-        hb = STATE_HEADING_BOUND_RAD
-        lo_state = [-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0]
-        # A through-lane driver keeps its centre in the through lane: in the paper its vehicle
-        # "did not attempt to drive into the merge lane", but with the merge lane's low
-        # boundary risk the optimiser otherwise used it to dodge a slower merged vehicle.
-        x_max = 2.5 * lw if p.is_merging else lw / 2
-        hi_state = [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps]
-        lbw = np.concatenate([np.tile([-veh.max_decel_mps2, -1.0], M), np.tile(lo_state, M)])
-        ubw = np.concatenate([np.tile([veh.max_accel_mps2, 1.0], M), np.tile(hi_state, M)])
+        lo_state, hi_state, lo_input, hi_input = self._bounds()
+        lbw = np.concatenate([np.tile(lo_input, M), np.tile(lo_state, M)])
+        ubw = np.concatenate([np.tile(hi_input, M), np.tile(hi_state, M)])
         self._lbw, self._ubw = lbw, ubw
         self.n_risk_rows = int(g_risk.shape[0])
         # v >= 0 is a bound on the block-end states; inside a block the acceleration is
@@ -276,7 +259,7 @@ class Planner:
         self._ubg = np.zeros(4 * M + self.n_risk_rows * N)
         self._points_fn = ca.Function("points", [self._w_sym, x0], [P])
         nlp = {"x": self._w_sym, "p": self._p_sym, "f": cost, "g": self._g_sym}
-        pp = p.planner
+        pp = self.params.planner
         self._cap = IterationCap(self.n_w, self._g_sym.numel(), self._p_sym.numel())
         # IPOPT's own cap is the largest of the per-solve caps; IterationCap sets each solve's.
         common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol)
@@ -295,6 +278,49 @@ class Planner:
         return (ca.SX.sym("x0", 4), ca.SX.sym("mu", 1, N), ca.SX.sym("sigma", 1, N),
                 ca.SX.sym("g_through", 1, N), ca.SX.sym("g_merge", 1, N), ca.SX.sym("bound"),
                 ca.SX.sym("phi_hist", 3))
+
+    @staticmethod
+    def _parameter_vector(params, extra_p) -> ca.SX:
+        """The parameter vector of :meth:`_parameter_symbols` and the extra slots' parameters."""
+        x0, mu, sigma, gamma_through, gamma_merge, bound, phi_hist = params
+        return ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
+
+    def _risk_rows(self, xp_, yp_, th_, mu, sigma, gamma_through, gamma_merge, bound):
+        """The risk constraints ``r - bound <= 0`` at the plan points ``(1, N)``: rows
+        (collision, road boundary, lane crossing) plus one collision row per extra slot;
+        returns ``(rows (n_risk_rows, N), the extra slots' parameters)``.
+
+        Collision: one inequality per point on the *sum* over the two lanes. The evaluator
+        takes the max over lanes (eq. 8); sum >= max, so a plan the optimiser accepts is
+        never judged riskier by the evaluator, and the NLP has 3N instead of 4N risk rows
+        (in practice one lane's term is ~0 at every point: f_lat of the other lane)."""
+        track = self.params.track
+        r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
+        r_bound = road_boundary_risk(xp_, yp_, track, CASADI)
+        r_cross = lane_crossing_risk(xp_, th_, track, CASADI)
+        g_risk = ca.vertcat(r_col - bound, r_bound - bound, r_cross - bound)
+        extra_p = []
+        if self.n_others > 1:
+            g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
+            g_risk = ca.vertcat(g_risk, g_extra)
+        return g_risk, extra_p
+
+    def _bounds(self):
+        """Bounds ``(lo_state, hi_state, lo_input, hi_input)`` of a plan point's state
+        ``(x, y, theta, v)`` and of an input block ``(a, u_s)``.
+
+        State bounds keep the solver's steps on a plausible road (the risks are the model's
+        constraints; these only cut off regions where their sigmoids are flat): lateral within
+        one lane width beyond the road, heading within STATE_HEADING_BOUND_RAD of the road
+        direction, 0 <= v <= 2 v_d. A through-lane driver keeps its centre in the through lane:
+        in the paper its vehicle "did not attempt to drive into the merge lane", but with the
+        merge lane's low boundary risk the optimiser otherwise used it to dodge a slower merged
+        vehicle."""
+        p, veh = self.params, self.params.vehicle
+        lw, hb = p.track.lane_width_m, STATE_HEADING_BOUND_RAD
+        x_max = 2.5 * lw if p.is_merging else lw / 2
+        return ([-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0], [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps],
+                [-veh.max_decel_mps2, -1.0], [veh.max_accel_mps2, 1.0])
 
     def _cost(self, xp_, th_, v, jerk, h):
         """Eq. (1) summed over the plan points ``(1, N)`` as an integral over time:

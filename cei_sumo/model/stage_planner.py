@@ -28,8 +28,7 @@ import casadi as ca
 import numpy as np
 
 from .mathns import CASADI
-from .planner import STATE_HEADING_BOUND_RAD, Planner, PlanSolution, net_accel_mps2, pedals
-from .risk import lane_crossing_risk, road_boundary_risk
+from .planner import Planner, PlanSolution, net_accel_mps2, pedals
 from .vehicle import rk4
 
 FATROP_FLAGS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Search_Direction_Becomes_Too_Small",
@@ -43,6 +42,8 @@ status names, which the driver reads. Only ``Solve_Succeeded`` (converged to ``p
 FATROP_CAPS = {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20}
 """Iteration caps for fatrop's converged solves (``planner.*``; the defaults are IPOPT's): replaying
 39 recorded replans, fatrop converged in 7-155 iterations (first plans 63-155, plan-end 7-21)."""
+FATROP_PLANNER = dict(FATROP_CAPS, solver="fatrop")
+"""``planner`` overrides that select fatrop with its caps (the benchmarks' ``--solver fatrop``)."""
 
 N_STATE = 7
 """Stage state: vehicle state (4) and the last three normalised steering inputs."""
@@ -57,12 +58,11 @@ class StagePlanner(Planner):
         if self.block_steps != 1:
             raise ValueError(f"planner.block_s: the fatrop solver takes one input per step "
                              f"({self.step_s} s), got {self.params.planner.block_s!r}")
-        p = self.params
-        veh, track = p.vehicle, p.track
+        veh = self.params.vehicle
         N, dt = self.n_points, self.step_s
         Z = ca.SX.sym("Z", N_STATE, N + 1)
         U = ca.SX.sym("U", N_CONTROL, N)
-        x0, mu, sigma, gamma_through, gamma_merge, bound, phi_hist = self._parameter_symbols()
+        params = self._parameter_symbols()
 
         start = Z[:, :N]
         nxt = rk4(tuple(start[i, :] for i in range(4)),
@@ -70,23 +70,14 @@ class StagePlanner(Planner):
         g_dyn = Z[:, 1:] - ca.vertcat(*nxt, U[1, :], start[4, :], start[5, :])
         pts = Z[:, 1:]  # plan points 1..N
         xp_, yp_, th_, v = pts[0, :], pts[1, :], pts[2, :], pts[3, :]
-        r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
-        g_risk = ca.vertcat(r_col - bound, road_boundary_risk(xp_, yp_, track, CASADI) - bound,
-                            lane_crossing_risk(xp_, th_, track, CASADI) - bound)
-        extra_p = []
-        if self.n_others > 1:
-            g_extra, extra_p = self._extra_collision_rows(xp_, yp_, bound)
-            g_risk = ca.vertcat(g_risk, g_extra)
+        g_risk, extra_p = self._risk_rows(xp_, yp_, th_, *params[1:6])
         jerk = veh.max_steer_rad * (U[1, :] - 3 * start[4, :] + 3 * start[5, :] - start[6, :]) / dt**3
         cost = self._cost(xp_, th_, v, jerk, dt)  # eq. (1), the IPOPT planner's definition
 
         nr = int(g_risk.shape[0])
         self.n_risk_rows = nr
-        lw, hb = track.lane_width_m, STATE_HEADING_BOUND_RAD
-        x_max = 2.5 * lw if p.is_merging else lw / 2
-        lo_z = [-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0, -1.0, -1.0, -1.0]
-        hi_z = [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps, 1.0, 1.0, 1.0]
-        lo_u, hi_u = [-veh.max_decel_mps2, -1.0], [veh.max_accel_mps2, 1.0]
+        lo_state, hi_state, lo_u, hi_u = self._bounds()
+        lo_z, hi_z = lo_state + [-1.0] * 3, hi_state + [1.0] * 3  # the steering history in [-1, 1]
         w_parts, g_parts, lbw, ubw, lbg, equality = [], [], [], [], [], []
         for k in range(N + 1):
             w_parts.append(Z[:, k])
@@ -104,7 +95,7 @@ class StagePlanner(Planner):
                 lbg += [-np.inf] * nr
                 equality += [False] * nr
         self._w_sym = ca.vertcat(*w_parts)
-        self._p_sym = ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
+        self._p_sym = self._parameter_vector(params, extra_p)
         self._g_sym = ca.vertcat(*g_parts)
         self.n_w = self._w_sym.numel()
         self._lbw, self._ubw = np.array(lbw), np.array(ubw)
