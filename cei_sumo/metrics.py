@@ -196,6 +196,26 @@ def relaxed(ttc_at_crossing_s: float, ttc_later_s: float) -> bool:
     return bool(math.isfinite(ttc_at_crossing_s) and (ttc_later_s > ttc_at_crossing_s or ttc_later_s == math.inf))
 
 
+def time_headway_s(merge: pd.DataFrame, through: pd.DataFrame, row: int, length_m: float) -> float:
+    """Time headway of whichever vehicle is behind at ``row`` of the paired trace: the bumper
+    gap over the follower's speed, s (``inf`` for a standing follower)."""
+    ym, yt = float(merge["y"].iloc[row]), float(through["y"].iloc[row])
+    follower = merge if ym < yt else through
+    v = float(follower["speed"].iloc[row])
+    gap = abs(yt - ym) - length_m
+    return gap / v if v > 0 else math.inf
+
+
+def time_headways_after_crossing(merge: pd.DataFrame, through: pd.DataFrame, crossing: Crossing,
+                                 later_s: float, length_m: float) -> tuple[float, float]:
+    """Time headways (:func:`time_headway_s`) at the first sample after the crossing and
+    ``later_s`` after it (NaN when the run ended before), s."""
+    rows = _sample_rows(merge, crossing, later_s, later_s)
+    first = time_headway_s(merge, through, int(rows[0]), length_m)
+    later = time_headway_s(merge, through, int(rows[-1]), length_m) if len(rows) >= 2 else math.nan
+    return first, later
+
+
 def json_value(key: str, value):
     """An outcome value as a JSON file writes it: ``"inf"``/``"-inf"`` for an infinite value of
     one of :data:`INFINITE_FIELDS`, null for any other NaN or infinity, else the value."""
@@ -269,6 +289,12 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
       (or, rarely, when the run ended within those 2 s, e.g. by a collision).
     - ``relaxed_after_crossing`` (behind-merges only, else None): :func:`relaxed` of
       ``ttc_at_crossing_s`` and ``ttc_2s_after_crossing_s``; False when the run ended before.
+    - ``time_headway_at_crossing_s``, ``time_headway_2s_after_crossing_s`` (either order of
+      merging, NaN without a crossing): :func:`time_headways_after_crossing`;
+      ``time_headway_grew_after_crossing`` (behind-merges only, else None): the time headway
+      2 s later is larger. Relaxation as the traffic-flow literature measures it (the follower's
+      time headway is short just after the lane change, then grows); unlike the TTC check it
+      also holds when the merging vehicle is slower than the through vehicle and never closes.
     - ``collision_t_s``: the first sample with overlapping rectangles (NaN: none; the run's
       ``collision`` is the simulation's own check of the same thing).
     - :func:`through_speed_change`; ``through_min_speed_mps``, ``through_max_lateral_dev_m``,
@@ -294,6 +320,9 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
         "through_speed_at_crossing_mps": math.nan,
         "ttc_2s_after_crossing_s": math.nan,
         "relaxed_after_crossing": None,
+        "time_headway_at_crossing_s": math.nan,
+        "time_headway_2s_after_crossing_s": math.nan,
+        "time_headway_grew_after_crossing": None,
     }
     if len(m) < 2:
         return out
@@ -317,6 +346,9 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
         through_speed_at_crossing_mps=crossing.v_through_mps,
         ttc_2s_after_crossing_s=ttc_later(m, t, crossing, TTC_WINDOW_S, vehicle.length_m),
     )
+    if crossing.k + 1 < len(m):
+        th0, th2 = time_headways_after_crossing(m, t, crossing, TTC_WINDOW_S, vehicle.length_m)
+        out.update(time_headway_at_crossing_s=th0, time_headway_2s_after_crossing_s=th2)
     after = _follower_ttc(m, t, slice(crossing.k + 1, None), vehicle.length_m)
     if len(after):
         ttc_min = float(after["ttc_s"].min())
@@ -327,4 +359,6 @@ def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: Vehi
         out["ttc_min_after_crossing_s"] = float(window["ttc_s"].min())
         out["closing_after_crossing"] = bool((window["closing_speed_mps"] > 0).any())
         out["relaxed_after_crossing"] = relaxed(out["ttc_at_crossing_s"], out["ttc_2s_after_crossing_s"])
+        out["time_headway_grew_after_crossing"] = bool(out["time_headway_2s_after_crossing_s"]
+                                                       > out["time_headway_at_crossing_s"])
     return out

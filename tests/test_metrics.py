@@ -201,6 +201,26 @@ def test_a_behind_merge_not_closing_at_the_crossing_does_not_relax():
     assert out["relaxed_after_crossing"] is False
 
 
+def test_time_headway_grows_after_a_behind_merge_that_never_closes():
+    # the merging vehicle 15 m/s behind a 27.8 m/s through vehicle: no TTC relaxation (never
+    # closing), but the follower's time headway grows, as the traffic-flow literature measures it
+    n = 300
+    t = np.arange(n) * STEP_S
+    out = outcome(trace(t, lane_change(n, 50, 1), 190 + 15 * t, 15.0, 200 + 27.8 * t, 27.8))
+    k = 50  # the first sample after the crossing (between k = 49 and 50)
+    assert out["time_headway_at_crossing_s"] == pytest.approx((10 + 12.8 * t[k] - LENGTH_M) / 15.0)
+    assert out["time_headway_2s_after_crossing_s"] == pytest.approx((10 + 12.8 * t[k + 100] - LENGTH_M) / 15.0)
+    assert out["time_headway_grew_after_crossing"] is True and out["relaxed_after_crossing"] is False
+
+
+def test_time_headway_shrinks_when_the_merging_vehicle_keeps_closing():
+    n = 220
+    t = np.arange(n) * STEP_S
+    out = outcome(trace(t, lane_change(n, 100, 1), 190 + 21 * t, 21.0, 200 + 20 * t, 20.0))
+    assert out["time_headway_2s_after_crossing_s"] < out["time_headway_at_crossing_s"]
+    assert out["time_headway_grew_after_crossing"] is False
+
+
 def test_a_run_that_ends_within_2_s_of_the_crossing():
     n = 150  # crossing at k = 99.5, the run ends 1 s later
     t = np.arange(n) * STEP_S

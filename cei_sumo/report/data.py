@@ -148,7 +148,7 @@ def _complete(runs: pd.DataFrame) -> pd.DataFrame:
             runs[col] = "unknown"
         runs[col] = runs[col].fillna("unknown").astype(str)
     for col in ("merged", "merged_first", "collision", "through_kept_speed", "closing_after_crossing",
-                "relaxed_after_crossing"):
+                "relaxed_after_crossing", "time_headway_grew_after_crossing"):
         if col in runs:
             runs[col] = _boolean(runs[col])
     if "through_kept_speed" not in runs and "through_speed_change_mps" in runs:
@@ -158,9 +158,11 @@ def _complete(runs: pd.DataFrame) -> pd.DataFrame:
     for col in ("y_at_crossing_m", "t_at_crossing_s", "ttc_at_crossing_s", "ttc_min_after_crossing_s", "ttc_min_s",
                 "through_speed_change_mps", "through_speed_gain_mps", "through_speed_loss_mps",
                 "lane_change_aborts", "rho_merge", "rho_through", "headway_at_crossing_m",
-                "ttc_2s_after_crossing_s", "merge_speed_at_crossing_mps", "through_speed_at_crossing_mps"):
+                "ttc_2s_after_crossing_s", "merge_speed_at_crossing_mps", "through_speed_at_crossing_mps",
+                "time_headway_at_crossing_s", "time_headway_2s_after_crossing_s"):
         runs[col] = pd.to_numeric(runs[col], errors="coerce").astype(float) if col in runs else np.nan
-    for col in ("collision", "through_kept_speed", "closing_after_crossing", "relaxed_after_crossing"):
+    for col in ("collision", "through_kept_speed", "closing_after_crossing", "relaxed_after_crossing",
+                "time_headway_grew_after_crossing"):
         if col not in runs:
             runs[col] = pd.array([None] * len(runs), dtype="boolean")
     runs["status"] = runs["status"].fillna("failed").astype(str)

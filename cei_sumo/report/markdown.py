@@ -142,6 +142,14 @@ def _finite(d: dict, fmt: str = ".2f") -> str:
     return text + (f", {d['not_closing']} not closing)" if d.get("not_closing") else ")")
 
 
+def _headway_grew(r: dict) -> str:
+    grew = r["time_headway_grew_behind"]
+    if not grew["n"]:
+        return "—"
+    return (f"{grew['k']}/{grew['n']} ({_f(r['time_headway_at_crossing_behind_s']['mean'], '.2f')} → "
+            f"{_f(r['time_headway_2s_after_crossing_behind_s']['mean'], '.2f')})")
+
+
 def relaxation_section(results, relax: list[dict] | None) -> list[str]:
     """The relaxation share per condition (behind-merges only) and the means of the crossing
     fields (``ttc_2s_after_crossing_s``, both speeds at the crossing) per condition; one
@@ -161,7 +169,10 @@ def relaxation_section(results, relax: list[dict] | None) -> list[str]:
               f"{RELAXATION_MIN_BEHIND} behind-merges and holds there when at least "
               f"{RELAXATION_MIN_SHARE:.0%} of them relax. TTC means are over the finite values (n), 'not closing' "
               "counts the infinite ones (`ttc_at_crossing_s`, an older field, stores them as null: the behind-merges "
-              "less n); speeds at the crossing (m/s, interpolated) are merging / through.", ""]
+              "less n); speeds at the crossing (m/s, interpolated) are merging / through. 'Time headway grew' "
+              "is relaxation as the traffic-flow literature measures it: the follower's time headway (bumper gap "
+              "over its speed, `time_headway_at_crossing_s`) is larger 2 s later (`time_headway_2s_after_crossing_s`); "
+              "it does not need the merging vehicle to close in.", ""]
     for group in dict.fromkeys(r["group"] for r in relax):
         rows = [r for r in relax if r["group"] == group]
         judged = [r for r in rows if r["judged"]]
@@ -170,8 +181,8 @@ def relaxation_section(results, relax: list[dict] | None) -> list[str]:
         lines += [f"Relaxation holds in {sum(r['relaxes'] for r in judged)} of the {len(judged)} judged conditions.",
                   "",
                   "| condition | behind-merges | relaxed | TTC at crossing (s) | TTC 2 s later (s) | speeds, behind "
-                  "| ahead-merges | TTC 2 s later, ahead (s) | speeds, ahead |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "| time headway grew, behind (at → 2 s later, s) | ahead-merges | TTC 2 s later, ahead (s) | speeds, ahead |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for r in rows:
             relaxed = _prop(r["relaxed_behind"]) if r["behind_merges"] else "—"
             if r["judged"]:
@@ -180,7 +191,7 @@ def relaxation_section(results, relax: list[dict] | None) -> list[str]:
                 f"| gap {r['gap_m']:g} m, dv {r['dv_kmh']:g} km/h | {r['behind_merges']} | {relaxed} | "
                 f"{_finite(r['ttc_at_crossing_behind_s'])} | {_finite(r['ttc_2s_after_crossing_behind_s'])} | "
                 f"{_f(r['merge_speed_at_crossing_behind_mps']['mean'], '.1f')} / "
-                f"{_f(r['through_speed_at_crossing_behind_mps']['mean'], '.1f')} | {r['ahead_merges']} | "
+                f"{_f(r['through_speed_at_crossing_behind_mps']['mean'], '.1f')} | {_headway_grew(r)} | {r['ahead_merges']} | "
                 f"{_finite(r['ttc_2s_after_crossing_ahead_s'])} | "
                 f"{_f(r['merge_speed_at_crossing_ahead_mps']['mean'], '.1f')} / "
                 f"{_f(r['through_speed_at_crossing_ahead_mps']['mean'], '.1f')} |")

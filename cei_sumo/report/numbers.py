@@ -74,12 +74,18 @@ def _merges(ok: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]
 def relaxation_numbers(runs: pd.DataFrame) -> dict:
     """The relaxation check and the means of the crossing fields over one set of runs (ok ones
     that merged are used): behind-merges, relaxed among them (:func:`cei_sumo.metrics.relaxed`),
-    TTC at and 2 s after the crossing, both speeds at the crossing, behind and ahead."""
+    TTC at and 2 s after the crossing, both speeds at the crossing, behind and ahead; the
+    follower's time headway at and 2 s after the crossing and whether it grew (behind-merges of
+    summaries that have the field)."""
     _, behind, ahead = _merges(runs[runs["status"] == "ok"])
     return {
         "behind_merges": len(behind),
         "ahead_merges": len(ahead),
         "relaxed_behind": _proportion(_count(behind["relaxed_after_crossing"]), len(behind)),
+        "time_headway_grew_behind": _proportion(_count(behind["time_headway_grew_after_crossing"]),
+                                                int(behind["time_headway_grew_after_crossing"].notna().sum())),
+        "time_headway_at_crossing_behind_s": _mean(behind["time_headway_at_crossing_s"]),
+        "time_headway_2s_after_crossing_behind_s": _mean(behind["time_headway_2s_after_crossing_s"]),
         "ttc_at_crossing_behind_s": _finite_mean(behind["ttc_at_crossing_s"]),
         "ttc_2s_after_crossing_behind_s": _finite_mean(behind["ttc_2s_after_crossing_s"]),
         "ttc_2s_after_crossing_ahead_s": _finite_mean(ahead["ttc_2s_after_crossing_s"]),
