@@ -127,6 +127,19 @@ class CostWeights:
     """``lambda_4``, on the leave-the-merge-lane sigmoid (merging vehicle only)."""
 
 
+SOLVER_DEFAULTS = {
+    "ipopt": {"first_max_iter": 100, "max_iter": 30, "retry_max_iter": 4, "tol": 1.0e-4},
+    # replaying 39 recorded replans, converged fatrop solves took 7-155 iterations (first plans
+    # 63-155, plan-end 7-21), so IPOPT's caps are too small; at tol 1e-4 a through driver's plan
+    # cost 4.7e-6 where the tight IPOPT reference (tol 1e-8) found 7e-11, 3e-2 off on plan-end
+    # replans, at 1e-6 still 3.5e-2; at 1e-8 every gap of 12 replans was <= 2e-5, for 3-8 more
+    # iterations per solve
+    "fatrop": {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20, "tol": 1.0e-8},
+}
+"""Per ``planner.solver``: the iteration caps and tolerance that apply when a scenario does not set
+them (the early-stopped IPOPT planner's, and fatrop's for converged plans)."""
+
+
 @dataclass(frozen=True)
 class PlannerParams:
     """Satisficing CasADi planner, SPEC section 6."""
@@ -140,22 +153,23 @@ class PlannerParams:
     """Risk constraint of a normal replan, as a fraction of ``rho``."""
     retry_fraction: float = 0.95
     """Looser constraint used on the step after an emergency plan, fraction of ``rho``."""
-    max_iter: int = 30
-    """IPOPT iteration cap per solve (never a wall-time cap: determinism). Probes: solves
-    that converge do so in 6-14 iterations (32 of 35); the rest ran to any cap."""
-    first_max_iter: int = 100
+    max_iter: int = None  # type: ignore[assignment]
+    """Iteration cap per solve (never a wall-time cap: determinism); unset: the solver's
+    (:data:`SOLVER_DEFAULTS`). IPOPT's 30: probes found solves that converge do so in 6-14
+    iterations (32 of 35); the rest ran to any cap."""
+    first_max_iter: int = None  # type: ignore[assignment]
     """Iteration cap of a driver's very first plan (no plan to continue yet, so a failure there
-    puts the driver on an emergency plan from the start). Probe: a cold first plan at gap 30 m /
+    puts the driver on an emergency plan from the start); unset: the solver's. IPOPT's 100: probe: a cold first plan at gap 30 m /
     dv 40 km/h needed 103 iterations; with the 30-iteration cap it ended in an emergency brake
     to a standstill in the merge lane."""
-    retry_max_iter: int = 4
-    """Iteration cap of the retry solve on the step after an emergency plan: in a conflict
-    with no feasible way out the paper's rule retries every step, so each retry must be
-    cheap (SPEC section 6, the failure spiral). 8 -> 4, re-running the 96 runs of the 900-run
+    retry_max_iter: int = None  # type: ignore[assignment]
+    """Iteration cap of the retry solve on the step after an emergency plan (unset: the solver's):
+    in a conflict with no feasible way out the paper's rule retries every step, so each retry
+    must be cheap (SPEC section 6, the failure spiral). IPOPT's 8 -> 4, re-running the 96 runs of the 900-run
     experiment that had emergency plans: the same 6 collisions, 96 instead of 94 merged (the two
     stalled merges now merge), 6 instead of 9 runs slower than real time, 16 % less wall time."""
-    tol: float = 1.0e-4
-    """IPOPT tolerance."""
+    tol: float = None  # type: ignore[assignment]
+    """Convergence tolerance of a solve (unset: the solver's; IPOPT's 1e-4)."""
     weights: CostWeights = field(default_factory=CostWeights)
     multi_start: bool = True
     """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses
@@ -190,7 +204,22 @@ class PlannerParams:
     solver: Literal["ipopt", "fatrop"] = "ipopt"
     """NLP solver of the drivers' plans: ``ipopt`` (:class:`.model.planner.Planner`, the
     reference) or ``fatrop`` (:class:`.model.stage_planner.StagePlanner`: the same NLP in
-    stage form for fatrop's structure-exploiting interior point; one input per step only)."""
+    stage form for fatrop's structure-exploiting interior point; one input per step only).
+    The iteration caps and the tolerance that are not set are the solver's
+    (:data:`SOLVER_DEFAULTS`), also when a scenario changes the solver."""
+
+    def __post_init__(self):
+        for name, value in SOLVER_DEFAULTS.get(self.solver, SOLVER_DEFAULTS["ipopt"]).items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+
+    def with_solver(self, solver: str, keep: tuple[str, ...] = ()) -> "PlannerParams":
+        """These parameters with another solver: each cap and the tolerance that is the old
+        solver's default becomes the new solver's (those named in ``keep`` are kept)."""
+        old = SOLVER_DEFAULTS.get(self.solver, {})
+        changes = {name: None for name in SOLVER_DEFAULTS.get(solver, {})
+                   if name not in keep and name in old and getattr(self, name) == old[name]}
+        return replace(self, solver=solver, **changes)
 
 
 @dataclass(frozen=True)
@@ -248,4 +277,6 @@ def override(params: Any, values: dict[str, Any], where: str = "") -> Any:
         if choices and value not in choices:
             raise ValueError(f"{path}: expected one of {', '.join(map(repr, choices))}, got {value!r}")
         changes[key] = value
+    if isinstance(params, PlannerParams) and "solver" in changes:  # the new solver's caps, unless set here
+        params = params.with_solver(changes["solver"], keep=tuple(changes))
     return replace(params, **changes)

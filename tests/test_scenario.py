@@ -70,6 +70,19 @@ def test_baselines_share_the_papers_seeds_and_cells():
                                                                     twin.config.seed)
 
 
+def test_choosing_a_solver_gives_its_caps_and_tolerance_unless_set():
+    from cei_sumo.params import SOLVER_DEFAULTS, DriverParams, override
+
+    fatrop = override(DriverParams(), {"planner": {"solver": "fatrop"}}).planner
+    assert {k: getattr(fatrop, k) for k in SOLVER_DEFAULTS["fatrop"]} == SOLVER_DEFAULTS["fatrop"]
+    assert {k: getattr(DriverParams().planner, k) for k in SOLVER_DEFAULTS["ipopt"]} == SOLVER_DEFAULTS["ipopt"]
+    mixed = override(DriverParams(), {"planner": {"max_iter": 50}})
+    mixed = override(mixed, {"planner": {"solver": "fatrop", "tol": 1e-6}}).planner
+    assert (mixed.max_iter, mixed.first_max_iter, mixed.tol) == (50, SOLVER_DEFAULTS["fatrop"]["first_max_iter"], 1e-6)
+    back = override(DriverParams(), {"planner": {"solver": "fatrop"}})
+    assert override(back, {"planner": {"solver": "ipopt"}}).planner == DriverParams().planner
+
+
 def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
     paper = load_scenario(SCENARIOS / "paper.toml")
     conv = load_scenario(SCENARIOS / "paper-converged.toml")
@@ -79,8 +92,8 @@ def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
             twin.config.gap_m, twin.config.dv_kmh, twin.config.seed, twin.config.rho_merge, twin.config.rho_through)
     for role in ("merge", "through"):
         pp = conv.runs[0].config.driver_params(role).planner
-        assert (pp.solver, pp.constraint_fraction, pp.first_max_iter, pp.max_iter, pp.retry_max_iter) == (
-            "fatrop", 0.6, 300, 100, 20)
+        assert (pp.solver, pp.constraint_fraction, pp.first_max_iter, pp.max_iter, pp.retry_max_iter, pp.tol) == (
+            "fatrop", 0.6, 300, 100, 20, 1e-4)
         assert paper.runs[0].config.driver_params(role).planner.solver == "ipopt"
 
 

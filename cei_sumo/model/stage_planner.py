@@ -27,6 +27,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from ..params import SOLVER_DEFAULTS
 from .mathns import CASADI
 from .planner import Planner, PlanSolution, net_accel_mps2, pedals
 from .vehicle import rk4
@@ -39,11 +40,9 @@ checked on CasADi 3.8.2's fatrop: 1 at the iteration cap, 4 on local infeasibili
 status names, which the driver reads. Only ``Solve_Succeeded`` (converged to ``planner.tol``) counts as converged: fatrop's stop at an
 "acceptable" point is not one of IPOPT's accepted statuses."""
 
-FATROP_CAPS = {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20}
-"""Iteration caps for fatrop's converged solves (``planner.*``; the defaults are IPOPT's): replaying
-39 recorded replans, fatrop converged in 7-155 iterations (first plans 63-155, plan-end 7-21)."""
-FATROP_PLANNER = dict(FATROP_CAPS, solver="fatrop")
-"""``planner`` overrides that select fatrop with its caps (the benchmarks' ``--solver fatrop``)."""
+FATROP_PLANNER = dict(solver="fatrop", **SOLVER_DEFAULTS["fatrop"])
+"""``planner`` overrides that select fatrop with its caps and tolerance (the benchmarks' ``--solver
+fatrop``; the caps and tolerance are also what ``solver = "fatrop"`` alone gives)."""
 
 N_STATE = 7
 """Stage state: vehicle state (4) and the last three normalised steering inputs."""
