@@ -125,6 +125,9 @@ class CostWeights:
     input block [rad^-2]; scaled to the block length ``h`` by the planner."""
     merge_incentive: float = 1.0
     """``lambda_4``, on the leave-the-merge-lane sigmoid (merging vehicle only)."""
+    accel: float = 0.0
+    """On the squared net acceleration ``a^2`` [(m/s^2)^-2 per s]; not in eq. (1), whose
+    longitudinal inputs are free (0, the paper's cost)."""
 
 
 SOLVER_DEFAULTS = {

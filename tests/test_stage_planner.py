@@ -70,6 +70,26 @@ def test_same_cost_and_risk_rows_as_the_ipopt_nlp_and_dynamics_rows_vanish(stage
     np.testing.assert_allclose(g_stage[~eq], risk_ref, atol=1e-12)
 
 
+def test_the_acceleration_weight_adds_its_term_to_both_nlps(reference):
+    """``weights.accel`` (not in eq. 1, off by default) adds ``h * w * sum(a^2)`` to the cost."""
+    w = 0.7
+    params = replace(MERGE, planner=replace(MERGE.planner, weights=replace(MERGE.planner.weights, accel=w)))
+    p, own, _ = paper_merge_problem(reference, MERGE)
+    states, inputs = vehicle.rollout(own, N, 0.6, 0.0, 0.0, VEH, PURSUIT)
+    states, inputs = states[0], inputs[0]
+    accel = VEH.max_accel_mps2 * inputs[:, 0] - VEH.max_decel_mps2 * inputs[:, 1]
+    assert np.abs(accel).max() > 0.5
+    expected = float(reference._cold.get_function("nlp_f")(reference.pack(states, inputs), p)[0])
+    expected += 0.02 * w * float(np.sum(accel**2))
+    with_accel = Planner(params, ipopt_options=REFERENCE_IPOPT)
+    f_ipopt = float(with_accel._cold.get_function("nlp_f")(with_accel.pack(states, inputs), p)[0])
+    stage = StagePlanner(replace(params, planner=replace(params.planner, solver="fatrop")))
+    w_stage = stage.pack(states, inputs)
+    w_stage[stage._z_idx[0]] = np.r_[own, np.zeros(3)]
+    f_stage = float(ca.Function("f", [stage._w_sym, stage._p_sym], [stage._nlp["f"]])(w_stage, p))
+    assert f_ipopt == pytest.approx(expected, rel=1e-9) and f_stage == pytest.approx(expected, rel=1e-9)
+
+
 def test_fatrop_reaches_the_reference_optimum_of_the_paper_merge(stage, reference):
     p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=20.0, gap_m=20.0)
     states, inputs = reference.unpack(w_ipopt, own)

@@ -242,7 +242,7 @@ class Planner:
 
         phi = ca.horzcat(phi_hist.T, U[1, :] * veh.max_steer_rad)
         jerk = (phi[:, 3:] - 3 * phi[:, 2:-1] + 3 * phi[:, 1:-2] - phi[:, :-3]) / h**3
-        cost = self._cost(xp_, th_, P[3, :], jerk, h)
+        cost = self._cost(xp_, th_, P[3, :], jerk, h, U[0, :])
 
         self._w_sym = ca.vertcat(ca.vec(U), ca.vec(X))
         self._p_sym = self._parameter_vector(params, extra_p)
@@ -322,17 +322,20 @@ class Planner:
         return ([-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0], [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps],
                 [-veh.max_decel_mps2, -1.0], [veh.max_accel_mps2, 1.0])
 
-    def _cost(self, xp_, th_, v, jerk, h):
+    def _cost(self, xp_, th_, v, jerk, h, accel=None):
         """Eq. (1) summed over the plan points ``(1, N)`` as an integral over time:
         ``lambda_1 (v - v_d)^2 + lambda_2 (theta - theta_d)^2 + lambda_4 incentive(x)`` per point
         (``dt`` each; the incentive for the merging driver only) plus ``lambda_3 jerk^2`` per
-        input block (``h`` each; ``jerk`` = the third difference of the steering angle / ``h^3``)."""
+        input block (``h`` each; ``jerk`` = the third difference of the steering angle / ``h^3``),
+        plus ``weights.accel * a^2`` per block (``accel``: the net acceleration inputs ``(1, M)``;
+        not in eq. (1), off by default)."""
         p, w, dt = self.params, self.params.planner.weights, self.step_s
+        extra = h * w.accel * ca.sum2(accel**2) if (w.accel and accel is not None) else 0
         cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th_ - p.desired_heading_rad) ** 2)
         if p.is_merging:
             lw = p.track.lane_width_m
             cost += dt * w.merge_incentive * ca.sum2(0.5 + 0.5 * ca.tanh((xp_ - lw) / lw))
-        return cost + h * w.steer_jerk * ca.sum2(jerk**2)
+        return cost + h * w.steer_jerk * ca.sum2(jerk**2) + extra
 
     def _points(self, x0, X, U):
         """Plan points ``(4, N)`` and block-end predictions ``(4, M)`` as expressions.
