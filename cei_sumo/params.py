@@ -131,13 +131,16 @@ class CostWeights:
 
 
 SOLVER_DEFAULTS = {
-    "ipopt": {"first_max_iter": 100, "max_iter": 30, "retry_max_iter": 4, "tol": 1.0e-4},
+    "ipopt": {"first_max_iter": 100, "max_iter": 30, "retry_max_iter": 4, "tol": 1.0e-4, "unconverged_fallback": True},
     # replaying 39 recorded replans, converged fatrop solves took 7-155 iterations (first plans
     # 63-155, plan-end 7-21), so IPOPT's caps are too small; at tol 1e-4 a through driver's plan
     # cost 4.7e-6 where the tight IPOPT reference (tol 1e-8) found 7e-11, 3e-2 off on plan-end
     # replans, at 1e-6 still 3.5e-2; at 1e-8 every gap of 12 replans was <= 2e-5, for 3-8 more
     # iterations per solve
-    "fatrop": {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20, "tol": 1.0e-8},
+    # replaying 149 recorded replans, fatrop's worst picks (7240 and 10794 against the
+    # reference's 29.5 and 306) were unconverged fallbacks: SPEC section 6 takes none
+    "fatrop": {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20, "tol": 1.0e-8,
+               "unconverged_fallback": False},
 }
 """Per ``planner.solver``: the iteration caps and tolerance that apply when a scenario does not set
 them (the early-stopped IPOPT planner's, and fatrop's for converged plans)."""
@@ -195,6 +198,12 @@ class PlannerParams:
     means holding speed and lateral position; without this rule a driver whose plan ended in a
     standstill (an emergency brake in the merge lane, boundary risk 0.38 < rho at y = 268 m)
     stayed stopped for the rest of the run (1 of 9 runs at gap 40 m / dv 40 km/h, seed 0)."""
+    unconverged_fallback: bool = None  # type: ignore[assignment]
+    """Whether a plan the evaluator accepts from an *unconverged* solve (stopped by its cap, or
+    failed) is taken when no converged one is acceptable, before the emergency plan (unset: the
+    solver's, :data:`SOLVER_DEFAULTS`). SPEC section 6: an unconverged solve gives no plan
+    (fatrop's default). The early-stopped IPOPT planner keeps the fallback its committed
+    results were made with (held ``unconverged_plan_s`` only)."""
     unconverged_plan_s: float = 1.0
     """With ``replan_at_plan_end``: a plan the evaluator accepted from an *unconverged* solve
     (typically the retry after an emergency plan, a few iterations from the emergency roll-out) is

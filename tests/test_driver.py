@@ -15,6 +15,7 @@ simulator's own step (``vehicle.step``), like a miniature ``simulation.run``.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -248,6 +249,24 @@ def test_no_feasible_plan_gives_the_best_emergency_candidate_then_a_retry_at_095
     s = driver.summary()
     assert s["replans"] == 2 and s["emergency_plans"] == 1 + int(tr2["emergency"])
     assert s["solves"] == tr["solver_solves"] + tr2["solver_solves"]
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_a_solve_stopped_by_its_cap_gives_a_plan_only_with_the_unconverged_fallback(planners, fallback):
+    """SPEC section 6: a solve stopped by its iteration cap found no plan (the emergency plan
+    follows), even when the evaluator would accept its iterate; ``unconverged_fallback`` (the
+    IPOPT planner's legacy default) takes such an iterate instead. Real IPOPT solves, capped at
+    one iteration; the other vehicle is far ahead, so the guesses themselves are acceptable."""
+    params = replace(THROUGH, planner=replace(THROUGH.planner, first_max_iter=1, unconverged_fallback=fallback))
+    own = np.array([0.0, 100.0, ALONG, 25.0])
+    other = np.array([0.0, 250.0, ALONG, 25.0])
+    driver = CEIDriver(params, np.random.default_rng(5), other[3], planner=planners["through"])
+    driver.step(own, other, 0.0)
+    tr = driver.trace()
+    assert tr["replanned"] and tr["solver_status"] == "User_Requested_Stop"  # IterationCap
+    assert tr["emergency"] is (not fallback)
+    if fallback:
+        assert tr["plan_guess"] != ""
 
 
 def test_tiny_rho_makes_every_plan_an_emergency_without_raising(planners):

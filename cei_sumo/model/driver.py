@@ -11,10 +11,11 @@ The satisficing loop of the paper's section II-A and SPEC section 6, one call of
    an emergency plan, and once the last solved plan has run out: its whole horizon, or
    ``unconverged_plan_s`` for a plan the evaluator accepted from an unconverged solve;
    ``replan_at_plan_end``; the trace's ``replan_reason`` says which): solve eq. (1) with
-   every risk part ``<= 0.75 rho`` (``0.95 rho`` after an emergency). A solution is
-   *accepted* when the evaluator, re-checking the plan as it will be executed (its inputs
-   rolled out at 50 Hz by the simulator's own step), finds every part
-   ``<= rho`` — whatever the solver's status said. Guesses are tried in order: the continued
+   every risk part ``<= 0.75 rho`` (``0.95 rho`` after an emergency). A solve gives a plan
+   when it converged (:meth:`CEIDriver.judge`) and the evaluator, re-checking the plan as it
+   will be executed (its inputs rolled out at 50 Hz by the simulator's own step), finds every
+   part ``<= rho``; with ``planner.unconverged_fallback`` (the IPOPT planner's default, not
+   fatrop's) an acceptable unconverged solve is the fallback. Guesses are tried in order: the continued
    plan warm-started with the previous multipliers, then (``multi_start``) one pure-pursuit
    manoeuvre per tactical side (``ahead``, ``behind``, ``follow``), least risky first;
 5. if nothing is accepted, the **emergency plan**: the best of four pure-pursuit roll-outs
@@ -214,16 +215,16 @@ class CEIDriver:
         converged, acceptable, _ = verdict
         return converged and acceptable and (label == "continued" or not self.params.planner.best_of_guesses)
 
-    @staticmethod
-    def pick(tried):
+    def pick(self, tried):
         """The plan taken from the solves ``[(label, solution, verdict)]`` tried so far:
         ``(label, solution, states, converged)`` of the lowest-cost converged acceptable one,
-        else of the lowest-cost acceptable unconverged one; ``None`` if no solve is acceptable
-        (the failure path)."""
+        else (with ``planner.unconverged_fallback``) of the lowest-cost acceptable unconverged
+        one; ``None`` if there is none (the failure path)."""
         best = None
+        fallback = self.params.planner.unconverged_fallback
         for label, sol, (converged, acceptable, states) in tried:
             rank = (not converged, sol.cost)
-            if acceptable and (best is None or rank < best[0]):
+            if acceptable and (converged or fallback) and (best is None or rank < best[0]):
                 best = (rank, (label, sol, states, converged))
         return None if best is None else best[1]
 
