@@ -239,6 +239,9 @@ def test_relaxation_share_and_crossing_means_per_condition(keep_lane, tmp_path):
     ahead = merged[merged["merged_first"].astype(bool)]
     # the keep-lane behind-merge is 40 km/h slower: never closing, +inf 2 s later, not relaxed
     assert np.isposinf(behind["ttc_2s_after_crossing_s"]).all() and not behind["relaxed_after_crossing"].any()
+    # ... but the gap opens: its time headway grows, the traffic-flow measure of relaxation
+    assert (behind["time_headway_2s_after_crossing_s"] > behind["time_headway_at_crossing_s"]).all()
+    assert behind["time_headway_grew_after_crossing"].all() and ahead["time_headway_grew_after_crossing"].isna().all()
     assert ahead["relaxed_after_crossing"].isna().all() and s["merge_speed_at_crossing_mps"].notna().sum() == 3
     relax = json.loads((tmp_path / "rep" / "report.json").read_text())["relaxation_per_condition"]
     assert [(r["gap_m"], r["dv_kmh"]) for r in relax] == [(20, 0), (20, 40), (40, 0), (40, 40)]
@@ -254,6 +257,7 @@ def test_relaxation_share_and_crossing_means_per_condition(keep_lane, tmp_path):
             assert r["ttc_2s_after_crossing_ahead_s"]["not_closing"] == int(np.isposinf(ca["ttc_2s_after_crossing_s"]).sum())
     g = report.numbers["keep-lane / keep-lane"]["relaxation"]
     assert g["behind_merges"] == 1 and g["relaxed_behind"]["k"] == 0 and g["conditions_judged"] == 0
+    assert (g["time_headway_grew_behind"]["k"], g["time_headway_grew_behind"]["n"]) == (1, 1)
     assert g["merge_speed_at_crossing_behind_mps"]["mean"] == pytest.approx(behind["merge_speed_at_crossing_mps"].iloc[0])
     md = report.markdown.read_text()
     assert "## Relaxation after behind-merges" in md and "Relaxation holds in 0 of the 0 judged conditions." in md
