@@ -103,14 +103,18 @@ def last_crossing(merge: pd.DataFrame, through: pd.DataFrame, track: TrackParams
 
 
 def _follower_ttc(merge: pd.DataFrame, through: pd.DataFrame, rows: slice, length_m: float) -> pd.DataFrame:
-    """TTC of whichever vehicle is behind on the one ahead, over ``rows`` of the paired trace."""
+    """TTC of whichever vehicle is behind on the one ahead, over ``rows`` of the paired trace, and
+    its time headway (the bumper gap over the follower's speed; ``inf`` for a standing follower)."""
     ym, yt = merge["y"].to_numpy()[rows], through["y"].to_numpy()[rows]
     vm, vt = merge["speed"].to_numpy()[rows], through["speed"].to_numpy()[rows]
     merge_behind = ym < yt
     gap = np.abs(yt - ym) - length_m
     closing = np.where(merge_behind, vm - vt, vt - vm)
+    v_follower = np.where(merge_behind, vm, vt)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        headway = np.where(v_follower > 0, gap / v_follower, np.inf)
     return pd.DataFrame({"t": merge["t"].to_numpy()[rows], "gap_m": gap, "closing_speed_mps": closing,
-                         "ttc_s": time_to_collision_s(gap, closing)})
+                         "ttc_s": time_to_collision_s(gap, closing), "time_headway_s": headway})
 
 
 def ttc_after_crossing(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: VehicleParams | None = None,
@@ -196,24 +200,13 @@ def relaxed(ttc_at_crossing_s: float, ttc_later_s: float) -> bool:
     return bool(math.isfinite(ttc_at_crossing_s) and (ttc_later_s > ttc_at_crossing_s or ttc_later_s == math.inf))
 
 
-def time_headway_s(merge: pd.DataFrame, through: pd.DataFrame, row: int, length_m: float) -> float:
-    """Time headway of whichever vehicle is behind at ``row`` of the paired trace: the bumper
-    gap over the follower's speed, s (``inf`` for a standing follower)."""
-    ym, yt = float(merge["y"].iloc[row]), float(through["y"].iloc[row])
-    follower = merge if ym < yt else through
-    v = float(follower["speed"].iloc[row])
-    gap = abs(yt - ym) - length_m
-    return gap / v if v > 0 else math.inf
-
-
 def time_headways_after_crossing(merge: pd.DataFrame, through: pd.DataFrame, crossing: Crossing,
                                  later_s: float, length_m: float) -> tuple[float, float]:
-    """Time headways (:func:`time_headway_s`) at the first sample after the crossing and
-    ``later_s`` after it (NaN when the run ended before), s."""
+    """Time headways of whichever vehicle is behind (:func:`_follower_ttc`) at the first sample
+    after the crossing and ``later_s`` after it (NaN when the run ended before), s."""
     rows = _sample_rows(merge, crossing, later_s, later_s)
-    first = time_headway_s(merge, through, int(rows[0]), length_m)
-    later = time_headway_s(merge, through, int(rows[-1]), length_m) if len(rows) >= 2 else math.nan
-    return first, later
+    headway = _follower_ttc(merge, through, rows[[0, -1]], length_m)["time_headway_s"].to_numpy()
+    return float(headway[0]), float(headway[1]) if len(rows) >= 2 else math.nan
 
 
 def json_value(key: str, value):

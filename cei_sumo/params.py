@@ -142,8 +142,9 @@ SOLVER_DEFAULTS = {
     "fatrop": {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20, "tol": 1.0e-8,
                "unconverged_fallback": False},
 }
-"""Per ``planner.solver``: the iteration caps and tolerance that apply when a scenario does not set
-them (the early-stopped IPOPT planner's, and fatrop's for converged plans)."""
+"""Per ``planner.solver``: the iteration caps, the tolerance and the unconverged fallback that apply
+when a scenario does not set them (the early-stopped IPOPT planner's, and fatrop's for converged
+plans)."""
 
 
 @dataclass(frozen=True)
@@ -165,15 +166,16 @@ class PlannerParams:
     iterations (32 of 35); the rest ran to any cap."""
     first_max_iter: int = None  # type: ignore[assignment]
     """Iteration cap of a driver's very first plan (no plan to continue yet, so a failure there
-    puts the driver on an emergency plan from the start); unset: the solver's. IPOPT's 100: probe: a cold first plan at gap 30 m /
-    dv 40 km/h needed 103 iterations; with the 30-iteration cap it ended in an emergency brake
-    to a standstill in the merge lane."""
+    puts the driver on an emergency plan from the start); unset: the solver's. IPOPT's 100:
+    probe: a cold first plan at gap 30 m / dv 40 km/h needed 103 iterations; with the
+    30-iteration cap it ended in an emergency brake to a standstill in the merge lane."""
     retry_max_iter: int = None  # type: ignore[assignment]
     """Iteration cap of the retry solve on the step after an emergency plan (unset: the solver's):
     in a conflict with no feasible way out the paper's rule retries every step, so each retry
-    must be cheap (SPEC section 6, the failure spiral). IPOPT's 8 -> 4, re-running the 96 runs of the 900-run
-    experiment that had emergency plans: the same 6 collisions, 96 instead of 94 merged (the two
-    stalled merges now merge), 6 instead of 9 runs slower than real time, 16 % less wall time."""
+    must be cheap (SPEC section 6, the failure spiral). IPOPT's 8 -> 4, re-running the 96 runs
+    of the 900-run experiment that had emergency plans: the same 6 collisions, 96 instead of 94
+    merged (the two stalled merges now merge), 6 instead of 9 runs slower than real time, 16 %
+    less wall time."""
     tol: float = None  # type: ignore[assignment]
     """Convergence tolerance of a solve (unset: the solver's; IPOPT's 1e-4)."""
     weights: CostWeights = field(default_factory=CostWeights)
@@ -217,8 +219,8 @@ class PlannerParams:
     """NLP solver of the drivers' plans: ``ipopt`` (:class:`.model.planner.Planner`, the
     reference) or ``fatrop`` (:class:`.model.stage_planner.StagePlanner`: the same NLP in
     stage form for fatrop's structure-exploiting interior point; one input per step only).
-    The iteration caps and the tolerance that are not set are the solver's
-    (:data:`SOLVER_DEFAULTS`), also when a scenario changes the solver."""
+    The iteration caps, the tolerance and the unconverged fallback that are not set are the
+    solver's (:data:`SOLVER_DEFAULTS`), also when a scenario changes the solver."""
 
     def __post_init__(self):
         for name, value in SOLVER_DEFAULTS.get(self.solver, SOLVER_DEFAULTS["ipopt"]).items():
@@ -226,8 +228,8 @@ class PlannerParams:
                 object.__setattr__(self, name, value)
 
     def with_solver(self, solver: str, keep: tuple[str, ...] = ()) -> "PlannerParams":
-        """These parameters with another solver: each cap and the tolerance that is the old
-        solver's default becomes the new solver's (those named in ``keep`` are kept)."""
+        """These parameters with another solver: each field of :data:`SOLVER_DEFAULTS` that has
+        the old solver's default gets the new solver's (those named in ``keep`` are kept)."""
         old = SOLVER_DEFAULTS.get(self.solver, {})
         changes = {name: None for name in SOLVER_DEFAULTS.get(solver, {})
                    if name not in keep and name in old and getattr(self, name) == old[name]}

@@ -15,9 +15,9 @@ The satisficing loop of the paper's section II-A and SPEC section 6, one call of
    when it converged (:meth:`CEIDriver.judge`) and the evaluator, re-checking the plan as it
    will be executed (its inputs rolled out at 50 Hz by the simulator's own step), finds every
    part ``<= rho``; with ``planner.unconverged_fallback`` (the IPOPT planner's default, not
-   fatrop's) an acceptable unconverged solve is the fallback. Guesses are tried in order: the continued
-   plan warm-started with the previous multipliers, then (``multi_start``) one pure-pursuit
-   manoeuvre per tactical side (``ahead``, ``behind``, ``follow``), least risky first;
+   fatrop's) an acceptable unconverged solve is the fallback. Guesses are tried in order: the
+   continued plan warm-started with the previous multipliers, then (``multi_start``) one
+   pure-pursuit manoeuvre per tactical side (``ahead``, ``behind``, ``follow``), least risky first;
 5. if nothing is accepted, the **emergency plan**: the best of four pure-pursuit roll-outs
    {full accel, full brake} x {through lane, merge lane} by ``max(R_col, R_bound, R_cross)``;
 6. **act**: apply the plan's first input (open loop).

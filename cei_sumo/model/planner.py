@@ -322,7 +322,7 @@ class Planner:
         return ([-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0], [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps],
                 [-veh.max_decel_mps2, -1.0], [veh.max_accel_mps2, 1.0])
 
-    def _cost(self, xp_, th_, v, jerk, h, accel=None):
+    def _cost(self, xp_, th_, v, jerk, h, accel):
         """Eq. (1) summed over the plan points ``(1, N)`` as an integral over time:
         ``lambda_1 (v - v_d)^2 + lambda_2 (theta - theta_d)^2 + lambda_4 incentive(x)`` per point
         (``dt`` each; the incentive for the merging driver only) plus ``lambda_3 jerk^2`` per
@@ -330,12 +330,12 @@ class Planner:
         plus ``weights.accel * a^2`` per block (``accel``: the net acceleration inputs ``(1, M)``;
         not in eq. (1), off by default)."""
         p, w, dt = self.params, self.params.planner.weights, self.step_s
-        extra = h * w.accel * ca.sum2(accel**2) if (w.accel and accel is not None) else 0
         cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th_ - p.desired_heading_rad) ** 2)
         if p.is_merging:
             lw = p.track.lane_width_m
             cost += dt * w.merge_incentive * ca.sum2(0.5 + 0.5 * ca.tanh((xp_ - lw) / lw))
-        return cost + h * w.steer_jerk * ca.sum2(jerk**2) + extra
+        cost += h * w.steer_jerk * ca.sum2(jerk**2)
+        return cost + h * w.accel * ca.sum2(accel**2) if w.accel else cost  # the term is not built at 0
 
     def _points(self, x0, X, U):
         """Plan points ``(4, N)`` and block-end predictions ``(4, M)`` as expressions.
