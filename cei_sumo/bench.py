@@ -38,17 +38,17 @@ def bench_planner(args: argparse.Namespace) -> int:
     from .model.driver import CEIDriver
     from .model.planner import Planner
     from .model.vehicle import step as vehicle_step
+    from .optimality import production_params
     from .params import DriverParams, override
     from .simulation import RunConfig, run
 
-    extra, kind = (), Planner
-    if args.solver == "fatrop":
-        from .model.stage_planner import FATROP_PLANNER, StagePlanner
-
-        extra, kind = (("planner", FATROP_PLANNER),), StagePlanner
-        print("planner: " + ", ".join(f"{k} {v}" for k, v in FATROP_PLANNER.items()))
+    roles = production_params(args.solver)
+    merge_planner = override(DriverParams(is_merging=True), roles["merge"])
+    for role, params in roles.items():
+        print(f"planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
+                                       or "the default (IPOPT)"))
     t0 = time.perf_counter()
-    kind(override(DriverParams(is_merging=True), dict(extra)))
+    Planner.shared(merge_planner)  # built once, as a run builds it (and reused by the runs below)
     print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")
 
     replans, solves, evals, sim_s, wall_s = [], [], [], 0.0, 0.0
@@ -57,7 +57,8 @@ def bench_planner(args: argparse.Namespace) -> int:
     conditions = list(itertools.product(args.gaps, args.dvs))
     for seed in range(args.seeds):
         for gap, dv in conditions:
-            res = run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, merge_params=extra, through_params=extra))
+            res = run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, merge_params=tuple(roles["merge"].items()),
+                                through_params=tuple(roles["through"].items())))
             tr = res.trace
             rp = tr[tr["replanned"].astype(bool)]
             replans.extend(rp["solver_wall_s"].tolist())
@@ -77,7 +78,7 @@ def bench_planner(args: argparse.Namespace) -> int:
     for reason in sorted(by_reason):
         print(f"  replans for '{reason}': {_percentiles(by_reason[reason])}")
     if iterations:
-        print(f"{args.solver} iterations: {iterations} in {sum(replans):.1f} s = {sum(replans) / iterations * 1e3:.2f} ms per iteration")
+        print(f"{merge_planner.planner.solver} iterations: {iterations} in {sum(replans):.1f} s = {sum(replans) / iterations * 1e3:.2f} ms per iteration")
     if replans:
         rest = np.asarray(replans) - np.asarray(evals)
         print(f"  of which NLP function evaluations (CasADi): {sum(evals) / sum(replans):.0%}; "
@@ -143,8 +144,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=1, help="seeds per condition (default 1)")
     p.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
-    p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt",
-                   help="the drivers' solver (default: ipopt, the shipped one); the step timings below use ipopt")
+    p.add_argument("--solver", choices=["paper", "ipopt", "fatrop"], default="paper",
+                   help="the drivers' planner (default: paper, the drivers of scenarios/paper.toml; ipopt: the "
+                        "default planner, early-stopped; fatrop: fatrop with its defaults); the step timings "
+                        "below use the default planner")
     p.set_defaults(func=bench_planner)
     o = sub.add_parser("optimality", help="plans against a converged reference (cost gap, acceptance, speed-up)")
     o.add_argument("--seeds", type=int, default=3, help="seeds per condition (default 3: about 120 replans)")
@@ -152,8 +155,13 @@ def main(argv: list[str] | None = None) -> int:
     o.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     o.add_argument("--replans", type=int, default=0,
                    help="re-solve a seeded sample of at least this many replans, every reason kept (default: all)")
-    o.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt",
-                   help="production solver of the recorded runs and of the re-solves (default: ipopt, the shipped one)")
+    o.add_argument("--per-reason", type=int, default=100,
+                   help="... and at least this many of every replan reason, all of a reason that has fewer "
+                        "(default 100; 0: no minimum)")
+    o.add_argument("--solver", choices=["paper", "ipopt", "fatrop"], default="paper",
+                   help="production planner of the recorded runs and of the re-solves (default: paper, the "
+                        "drivers of scenarios/paper.toml; ipopt: the default planner, early-stopped; fatrop: "
+                        "fatrop with its defaults)")
     o.set_defaults(func=_bench_optimality)
     t = sub.add_parser("traffic", help="steps/s of a traffic scenario with and without CEI merging")
     t.add_argument("scenario", nargs="?", default="scenarios/traffic.toml")

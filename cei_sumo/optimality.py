@@ -36,8 +36,9 @@ REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "g
 
 
 def ipopt(params):
-    """The same driver parameters with the IPOPT solver (the references' NLP)."""
-    return replace(params, planner=replace(params.planner, solver="ipopt"))
+    """The same driver parameters with the IPOPT solver (the references' NLP), unscaled (IPOPT
+    scales the problem itself)."""
+    return replace(params, planner=replace(params.planner, solver="ipopt", objective_scale=1.0))
 
 
 def same_tol_ipopt(params) -> dict:
@@ -57,24 +58,46 @@ class Resolved:
     iterations: int
 
 
-def record(conditions, seeds, max_time_s: float | None = None, planner_overrides: dict | None = None) -> list[dict]:
+def record(conditions, seeds, max_time_s: float | None = None, planner_overrides: dict | None = None,
+           role_params: dict | None = None) -> list[dict]:
     """Closed-loop runs of the paper's scenario; every CEI replan of both drivers, with its run.
 
-    ``planner_overrides``: ``planner`` parameters of both drivers (e.g. another solver)."""
+    ``planner_overrides``: ``planner`` parameters of both drivers (e.g. another solver);
+    ``role_params``: instead, each role's driver parameter overrides (:func:`production_params`)."""
     from .simulation import RunConfig, run
 
     out = []
-    extra = (("planner", dict(planner_overrides)),) if planner_overrides else ()
+    extra = {"planner": dict(planner_overrides)} if planner_overrides else {}
+    roles = {role: tuple(values.items()) for role, values in (role_params or {"merge": extra, "through": extra}).items()}
     for seed, (gap, dv) in itertools.product(seeds, conditions):
         logs: dict = {}
         kwargs = {"max_time_s": max_time_s} if max_time_s else {}
-        run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, merge_params=extra, through_params=extra, **kwargs),
-            replan_logs=logs)
+        run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, merge_params=roles["merge"], through_params=roles["through"],
+                      **kwargs), replan_logs=logs)
         for role, replans in logs.items():
             for i, rec in enumerate(replans):
                 rec.update(role=role, run=f"gap {gap:g} dv {dv:g} seed {seed}", index=i)
                 out.append(rec)
     return out
+
+
+def production_params(solver: str) -> dict:
+    """Each role's driver parameter overrides (tables, as in a scenario) of a production planner.
+
+    ``paper``: the drivers of the packaged paper scenario (``scenarios/paper.toml``: fatrop,
+    converged, constraints at 0.6 rho); ``fatrop``: fatrop with its defaults; ``ipopt``: the
+    default planner (IPOPT with its early stop)."""
+    if solver == "paper":
+        from .scenario import load_scenario
+        from .simulation import _thaw
+
+        config = load_scenario("paper").runs[0].config
+        return {"merge": _thaw(dict(config.merge_params)), "through": _thaw(dict(config.through_params))}
+    if solver == "fatrop":
+        from .model.stage_planner import FATROP_PLANNER
+
+        return {"merge": {"planner": dict(FATROP_PLANNER)}, "through": {"planner": dict(FATROP_PLANNER)}}
+    return {"merge": {}, "through": {}}
 
 
 def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:
@@ -168,15 +191,16 @@ def report(records, results, out=print) -> int:
     return 0
 
 
-def select(records: list[dict], n_min: int, rng_seed: int = 0) -> list[dict]:
-    """At least ``n_min`` records (all if fewer), every reason represented, in a seeded order."""
+def select(records: list[dict], n_min: int, rng_seed: int = 0, per_reason: int = 0) -> list[dict]:
+    """A seeded sample, grouped by reason (recording order within one): of each reason its share of ``n_min`` records, at
+    least one and at least ``per_reason`` (all of a reason that has fewer)."""
     rng = np.random.default_rng(rng_seed)
     by_reason: dict = {}
     for rec in records:
         by_reason.setdefault(rec["reason"], []).append(rec)
     chosen = []
-    for reason, recs in by_reason.items():  # every reason: up to its share, at least one
-        k = max(1, round(n_min * len(recs) / len(records)))
+    for reason, recs in by_reason.items():
+        k = max(1, round(n_min * len(recs) / len(records)), per_reason)
         order = rng.permutation(len(recs))[:k]
         chosen += [recs[i] for i in sorted(order)]
     return chosen
@@ -184,14 +208,16 @@ def select(records: list[dict], n_min: int, rng_seed: int = 0) -> list[dict]:
 
 def main(args) -> int:
     t0 = time.perf_counter()
-    overrides = None
-    if getattr(args, "solver", "ipopt") == "fatrop":
-        from .model.stage_planner import FATROP_PLANNER as overrides
-
-        print("production planner: " + ", ".join(f"{k} {v}" for k, v in overrides.items()))
-    records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds), planner_overrides=overrides)
+    roles = production_params(getattr(args, "solver", "paper"))
+    for role, params in roles.items():
+        print(f"production planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
+                                                 or "the default (IPOPT)"))
+    records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds), role_params=roles)
     print(f"recorded {len(records)} replans in {time.perf_counter() - t0:.0f} s: "
           + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))
-    if args.replans and len(records) > args.replans:
-        records = select(records, args.replans)
+    per_reason = getattr(args, "per_reason", 0)
+    if (args.replans and len(records) > args.replans) or per_reason:
+        records = select(records, args.replans, per_reason=per_reason)
+        print(f"re-solving a seeded sample of {len(records)}: "
+              + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))
     return run_benchmark(records)

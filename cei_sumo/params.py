@@ -131,7 +131,8 @@ class CostWeights:
 
 
 SOLVER_DEFAULTS = {
-    "ipopt": {"first_max_iter": 100, "max_iter": 30, "retry_max_iter": 4, "tol": 1.0e-4, "unconverged_fallback": True},
+    "ipopt": {"first_max_iter": 100, "max_iter": 30, "retry_max_iter": 4, "tol": 1.0e-4, "unconverged_fallback": True,
+              "objective_scale": 1.0},
     # replaying 39 recorded replans, converged fatrop solves took 7-155 iterations (first plans
     # 63-155, plan-end 7-21), so IPOPT's caps are too small; at tol 1e-4 a through driver's plan
     # cost 4.7e-6 where the tight IPOPT reference (tol 1e-8) found 7e-11, 3e-2 off on plan-end
@@ -139,8 +140,13 @@ SOLVER_DEFAULTS = {
     # iterations per solve
     # replaying 149 recorded replans, fatrop's worst picks (7240 and 10794 against the
     # reference's 29.5 and 306) were unconverged fallbacks: SPEC section 6 takes none
-    "fatrop": {"first_max_iter": 300, "max_iter": 100, "retry_max_iter": 20, "tol": 1.0e-8,
-               "unconverged_fallback": False},
+    # round three (45 of the paper scenario's runs, analysis/paper_notes.md): at caps 100/20 without
+    # the fallback, a merging driver whose replan needed 101-107 iterations lost its plan, and
+    # its 0.95 rho retries from the emergency roll-out (which need 128-206 iterations) never
+    # converged: 4126 emergency plans in 13 merging drivers, 5 never merged. At 200/300: 404
+    # emergency plans, every driver merged
+    "fatrop": {"first_max_iter": 300, "max_iter": 200, "retry_max_iter": 300, "tol": 1.0e-8,
+               "unconverged_fallback": False, "objective_scale": 1.0e-2},
 }
 """Per ``planner.solver``: the iteration caps, the tolerance and the unconverged fallback that apply
 when a scenario does not set them (the early-stopped IPOPT planner's, and fatrop's for converged
@@ -178,6 +184,13 @@ class PlannerParams:
     less wall time."""
     tol: float = None  # type: ignore[assignment]
     """Convergence tolerance of a solve (unset: the solver's; IPOPT's 1e-4)."""
+    objective_scale: float = None  # type: ignore[assignment]
+    """Constant factor on eq. (1) inside the solver (unset: the solver's). It changes no optimum
+    (the plan's reported cost is unscaled) but the solver's path and what ``tol`` means. IPOPT's
+    1.0: IPOPT scales the problem itself (gradient-based). fatrop has no scaling of its own, and
+    eq. (1)'s gradient at a pure-pursuit guess reaches 1e6 (the steering-jerk term): unscaled,
+    fatrop reported local infeasibility from guesses where the reference IPOPT converged in
+    27 iterations. fatrop's 1e-2 (analysis/paper_notes.md)."""
     weights: CostWeights = field(default_factory=CostWeights)
     multi_start: bool = True
     """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses

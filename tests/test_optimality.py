@@ -90,3 +90,26 @@ def test_a_solver_with_another_layout_resolves_the_same_guesses(recorded):
     driver = CEIDriver(params, np.random.default_rng(0), 27.8, planner=stage)
     res = optimality.resolve(rec, driver, stage)
     assert res.accepted and res.iterations > 0
+
+
+def test_sample_keeps_every_reason_with_its_minimum():
+    records = [{"reason": r, "i": i} for i, r in enumerate(["retry"] * 500 + ["risk"] * 30 + ["first"] * 2 + ["plan_end"] * 150)]
+    chosen = optimality.select(records, 0, per_reason=100)
+    counts = {r: sum(c["reason"] == r for c in chosen) for r in optimality.REASONS}
+    assert counts == {"retry": 100, "risk": 30, "first": 2, "plan_end": 100}  # all of a reason with fewer
+    assert len({c["i"] for c in chosen}) == len(chosen)
+    assert optimality.select(records, 0, per_reason=100) == chosen  # seeded
+    shares = optimality.select(records, 400)  # no minimum: each reason's share of 400, at least one
+    assert {r: sum(c["reason"] == r for c in shares) for r in optimality.REASONS} == {
+        "retry": 293, "risk": 18, "first": 1, "plan_end": 88}
+
+
+def test_the_default_production_planner_is_the_paper_scenarios_drivers():
+    from cei_sumo.params import DriverParams, override
+    from cei_sumo.scenario import load_scenario
+
+    roles = optimality.production_params("paper")
+    paper = load_scenario("paper").runs[0].config
+    for role in ("merge", "through"):
+        assert override(DriverParams(), roles[role]).planner == paper.driver_params(role).planner
+    assert optimality.production_params("ipopt") == {"merge": {}, "through": {}}

@@ -93,7 +93,7 @@ def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
     for role in ("merge", "through"):
         pp = conv.runs[0].config.driver_params(role).planner
         assert (pp.solver, pp.constraint_fraction, pp.first_max_iter, pp.max_iter, pp.retry_max_iter, pp.tol,
-                pp.unconverged_fallback) == ("fatrop", 0.6, 300, 100, 20, 1e-4, True)
+                pp.unconverged_fallback, pp.objective_scale) == ("fatrop", 0.6, 300, 100, 20, 1e-4, True, 1.0)
         assert paper.runs[0].config.driver_params(role).planner.solver == "ipopt"
 
 

@@ -105,6 +105,22 @@ def test_fatrop_reaches_the_reference_optimum_of_the_paper_merge(stage, referenc
     np.testing.assert_allclose(out, sol.states, atol=1e-6)
 
 
+def test_the_objective_scale_changes_no_optimum_and_the_cost_is_reported_unscaled(reference):
+    """``planner.objective_scale`` multiplies eq. (1) inside the solver only. (It changes the solver's
+    path: on this first plan, gap 40 m / dv 40 km/h, fatrop unscaled reports local infeasibility.)"""
+    p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=40.0, gap_m=40.0)
+    states, inputs = reference.unpack(w_ipopt, own)
+    ref = reference.solve(p, own, w_ipopt, max_iter=3000)
+    assert ref.status == "Solve_Succeeded"
+    scaled = StagePlanner(replace(FATROP, planner=replace(FATROP.planner, objective_scale=1e-2, tol=1e-8)))
+    sol = scaled.solve(p, own, scaled.pack(states, inputs), max_iter=300)
+    assert sol.status == "Solve_Succeeded", sol.status
+    # the reported cost is eq. (1) of the plan, unscaled: the IPOPT NLP's cost of the same plan
+    f_plan = float(reference._cold.get_function("nlp_f")(reference.pack(sol.states, sol.inputs), p)[0])
+    assert sol.cost == pytest.approx(f_plan, rel=1e-6)
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-4), (sol.cost, ref.cost)
+
+
 def test_shared_builds_the_solver_the_parameters_name_and_a_driver_plans_with_it(stage):
     pl = Planner.shared(FATROP)
     assert isinstance(pl, StagePlanner)

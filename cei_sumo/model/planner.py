@@ -242,7 +242,7 @@ class Planner:
 
         phi = ca.horzcat(phi_hist.T, U[1, :] * veh.max_steer_rad)
         jerk = (phi[:, 3:] - 3 * phi[:, 2:-1] + 3 * phi[:, 1:-2] - phi[:, :-3]) / h**3
-        cost = self._cost(xp_, th_, P[3, :], jerk, h, U[0, :])
+        cost = self._scaled(self._cost(xp_, th_, P[3, :], jerk, h, U[0, :]))
 
         self._w_sym = ca.vertcat(ca.vec(U), ca.vec(X))
         self._p_sym = self._parameter_vector(params, extra_p)
@@ -489,6 +489,11 @@ class Planner:
         stats = solver.stats()
         return self._solution(sol, stats, x0, wall, str(stats.get("return_status", "unknown")))
 
+    def _scaled(self, cost):
+        """Eq. (1) as the solver sees it: times ``planner.objective_scale`` (:meth:`_solution` unscales it)."""
+        scale = self.params.planner.objective_scale
+        return cost if scale == 1.0 else cost * scale
+
     def _solution(self, sol: dict, stats: dict, x0: np.ndarray, wall_s: float, status: str) -> PlanSolution:
         """A :class:`PlanSolution` from an ``nlpsol`` result and its statistics."""
         self.last_stats = stats
@@ -500,7 +505,7 @@ class Planner:
             status=status,
             iterations=int(stats.get("iter_count", -1)),
             wall_s=wall_s,
-            cost=float(sol["f"]),
+            cost=float(sol["f"]) / self.params.planner.objective_scale,  # eq. (1), unscaled
             w=w,
             lam_x=np.asarray(sol["lam_x"]).ravel(),
             lam_g=np.asarray(sol["lam_g"]).ravel(),

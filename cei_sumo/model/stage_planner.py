@@ -71,7 +71,7 @@ class StagePlanner(Planner):
         xp_, yp_, th_, v = pts[0, :], pts[1, :], pts[2, :], pts[3, :]
         g_risk, extra_p = self._risk_rows(xp_, yp_, th_, *params[1:6])
         jerk = veh.max_steer_rad * (U[1, :] - 3 * start[4, :] + 3 * start[5, :] - start[6, :]) / dt**3
-        cost = self._cost(xp_, th_, v, jerk, dt, U[0, :])  # eq. (1), the IPOPT planner's definition
+        cost = self._scaled(self._cost(xp_, th_, v, jerk, dt, U[0, :]))  # eq. (1), the IPOPT planner's definition
 
         nr = int(g_risk.shape[0])
         self.n_risk_rows = nr
