@@ -38,15 +38,14 @@ def bench_planner(args: argparse.Namespace) -> int:
     from .model.driver import CEIDriver
     from .model.planner import Planner
     from .model.vehicle import step as vehicle_step
-    from .optimality import production_params
+    from .optimality import describe, production_params
     from .params import DriverParams, override
     from .simulation import RunConfig, run
 
     roles = production_params(args.solver)
     merge_planner = override(DriverParams(is_merging=True), roles["merge"])
-    for role, params in roles.items():
-        print(f"planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
-                                       or "the default (IPOPT)"))
+    for line in describe(roles):
+        print(line)
     t0 = time.perf_counter()
     Planner.shared(merge_planner)  # built once, as a run builds it (and reused by the runs below)
     print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")

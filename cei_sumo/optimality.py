@@ -58,17 +58,15 @@ class Resolved:
     iterations: int
 
 
-def record(conditions, seeds, max_time_s: float | None = None, planner_overrides: dict | None = None,
-           role_params: dict | None = None) -> list[dict]:
+def record(conditions, seeds, max_time_s: float | None = None, role_params: dict | None = None) -> list[dict]:
     """Closed-loop runs of the paper's scenario; every CEI replan of both drivers, with its run.
 
-    ``planner_overrides``: ``planner`` parameters of both drivers (e.g. another solver);
-    ``role_params``: instead, each role's driver parameter overrides (:func:`production_params`)."""
+    ``role_params``: each role's driver parameter overrides (:func:`production_params`; default:
+    none, the default planner)."""
     from .simulation import RunConfig, run
 
     out = []
-    extra = {"planner": dict(planner_overrides)} if planner_overrides else {}
-    roles = {role: tuple(values.items()) for role, values in (role_params or {"merge": extra, "through": extra}).items()}
+    roles = {role: tuple((role_params or {}).get(role, {}).items()) for role in ("merge", "through")}
     for seed, (gap, dv) in itertools.product(seeds, conditions):
         logs: dict = {}
         kwargs = {"max_time_s": max_time_s} if max_time_s else {}
@@ -84,9 +82,9 @@ def record(conditions, seeds, max_time_s: float | None = None, planner_overrides
 def production_params(solver: str) -> dict:
     """Each role's driver parameter overrides (tables, as in a scenario) of a production planner.
 
-    ``paper``: the drivers of the packaged paper scenario (``scenarios/paper.toml``: fatrop,
-    converged, constraints at 0.6 rho); ``fatrop``: fatrop with its defaults; ``ipopt``: the
-    default planner (IPOPT with its early stop)."""
+    ``paper``: the drivers of the packaged paper scenario (``scenarios/paper.toml``, whatever
+    planner it sets; today none, the default); ``fatrop``: fatrop with its defaults; ``ipopt``:
+    the default planner (IPOPT with its early stop)."""
     if solver == "paper":
         from .scenario import load_scenario
         from .simulation import _thaw
@@ -98,6 +96,12 @@ def production_params(solver: str) -> dict:
 
         return {"merge": {"planner": dict(FATROP_PLANNER)}, "through": {"planner": dict(FATROP_PLANNER)}}
     return {"merge": {}, "through": {}}
+
+
+def describe(roles: dict) -> list[str]:
+    """One line per role naming the planner parameters of :func:`production_params`."""
+    return [f"planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
+                                     or "the default (IPOPT)") for role, params in roles.items()]
 
 
 def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:
@@ -192,8 +196,8 @@ def report(records, results, out=print) -> int:
 
 
 def select(records: list[dict], n_min: int, rng_seed: int = 0, per_reason: int = 0) -> list[dict]:
-    """A seeded sample, grouped by reason (recording order within one): of each reason its share of ``n_min`` records, at
-    least one and at least ``per_reason`` (all of a reason that has fewer)."""
+    """A seeded sample, grouped by reason (recording order within one): of each reason its share
+    of ``n_min`` records, at least one and at least ``per_reason`` (all of a reason that has fewer)."""
     rng = np.random.default_rng(rng_seed)
     by_reason: dict = {}
     for rec in records:
@@ -209,9 +213,8 @@ def select(records: list[dict], n_min: int, rng_seed: int = 0, per_reason: int =
 def main(args) -> int:
     t0 = time.perf_counter()
     roles = production_params(getattr(args, "solver", "paper"))
-    for role, params in roles.items():
-        print(f"production planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
-                                                 or "the default (IPOPT)"))
+    for line in describe(roles):
+        print("production " + line)
     records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds), role_params=roles)
     print(f"recorded {len(records)} replans in {time.perf_counter() - t0:.0f} s: "
           + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))
