@@ -18,8 +18,64 @@ DESIRED_SPEED_MPS = 27.8
 """Shared desired speed of both drivers (100 km/h), m/s."""
 
 
+POSITIVE = (0.0, math.inf, True)
+"""``> 0``: an interval ``(low, high, low_open)`` of :data:`LIMITS` (``high`` is closed)."""
+NON_NEGATIVE = (0.0, math.inf, False)
+"""``>= 0``."""
+FRACTION = (0.0, 1.0, True)
+"""``(0, 1]``."""
+
+LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
+    "VehicleParams": {"length_m": POSITIVE, "width_m": POSITIVE, "wheelbase_m": POSITIVE,
+                      "max_accel_mps2": POSITIVE, "max_decel_mps2": POSITIVE,
+                      "max_steer_rad": (0.0, math.pi / 2, True)},
+    "TrackParams": {"lane_width_m": POSITIVE, "merge_lane_length_m": POSITIVE, "road_length_m": POSITIVE},
+    "PurePursuitParams": {"min_lookahead_m": POSITIVE, "lookahead_time_s": NON_NEGATIVE},
+    "CommunicationParams": {"memory_s": NON_NEGATIVE, "alpha_v": NON_NEGATIVE, "alpha_a": NON_NEGATIVE,
+                            "ou_reversion_per_s": NON_NEGATIVE},
+    "BeliefParams": {"comfortable_accel_mps2": POSITIVE, "heading_threshold_rad": NON_NEGATIVE,
+                     "lane_change_duration_s": POSITIVE, "lane_change_duration_not_started_s": POSITIVE,
+                     "merge_probability_scale": POSITIVE},
+    "CostWeights": {"speed": NON_NEGATIVE, "heading": NON_NEGATIVE, "steer_jerk": NON_NEGATIVE,
+                    "merge_incentive": NON_NEGATIVE, "accel": NON_NEGATIVE},
+    "PlannerParams": {"horizon_s": POSITIVE, "block_s": POSITIVE, "constraint_fraction": FRACTION,
+                      "retry_fraction": FRACTION, "max_iter": (1, math.inf, False),
+                      "first_max_iter": (1, math.inf, False), "retry_max_iter": (1, math.inf, False),
+                      "tol": POSITIVE, "objective_scale": POSITIVE, "unconverged_plan_s": POSITIVE,
+                      "retry_delay_s": NON_NEGATIVE},
+    "DriverParams": {"rho": FRACTION, "desired_speed_mps": POSITIVE},
+}
+"""The admissible range of each numeric parameter, per class and field: ``(low, high, low_open)``.
+:func:`override` and the classes themselves reject a value outside it (a scenario file's
+``planner.tol = -1`` is one line naming the field and the value, not a failed run)."""
+
+
+def out_of_range(cls_name: str, name: str, value: Any) -> str | None:
+    """Why ``value`` is outside the :data:`LIMITS` of ``cls_name.name`` (``None`` if it is not)."""
+    limits = LIMITS.get(cls_name, {}).get(name)
+    if limits is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    low, high, low_open = limits
+    if (value > low if low_open else value >= low) and value <= high:
+        return None
+    kind = "an integer" if isinstance(value, int) else "a number"
+    if not math.isfinite(high):
+        return f"expected {kind} {'>' if low_open else '>='} {low:g}, got {value!r}"
+    return f"expected {kind} in {'(' if low_open else '['}{low:g}, {high:g}], got {value!r}"
+
+
+class _Checked:
+    """Frozen parameter classes reject numeric fields outside :data:`LIMITS` when built."""
+
+    def __post_init__(self):
+        for f in fields(self):
+            problem = out_of_range(type(self).__name__, f.name, getattr(self, f.name))
+            if problem:
+                raise ValueError(f"{type(self).__name__}.{f.name}: {problem}")
+
+
 @dataclass(frozen=True)
-class VehicleParams:
+class VehicleParams(_Checked):
     """Vehicle geometry and limits, Table I. The reference point is the vehicle centre."""
 
     length_m: float = 4.4
@@ -44,7 +100,7 @@ class VehicleParams:
 
 
 @dataclass(frozen=True)
-class TrackParams:
+class TrackParams(_Checked):
     """The merge road in the merge frame (SPEC section 1).
 
     ``y`` is longitudinal (0 at the start of the merge lane), ``x`` lateral: through-lane
@@ -64,7 +120,7 @@ class TrackParams:
 
 
 @dataclass(frozen=True)
-class PurePursuitParams:
+class PurePursuitParams(_Checked):
     """Pure-pursuit lateral controller (SPEC section 2), rear-axle reference."""
 
     min_lookahead_m: float = 10.0
@@ -74,7 +130,7 @@ class PurePursuitParams:
 
 
 @dataclass(frozen=True)
-class CommunicationParams:
+class CommunicationParams(_Checked):
     """Observation of the other vehicle, eq. (2) and SPEC section 3."""
 
     memory_s: float = 0.25
@@ -93,7 +149,7 @@ class CommunicationParams:
 
 
 @dataclass(frozen=True)
-class BeliefParams:
+class BeliefParams(_Checked):
     """Belief about the other vehicle, eqs. (3)-(7) and SPEC section 4."""
 
     comfortable_accel_mps2: float = 0.5
@@ -113,7 +169,7 @@ class BeliefParams:
 
 
 @dataclass(frozen=True)
-class CostWeights:
+class CostWeights(_Checked):
     """Weights of the planning cost, eq. (1) (SPEC section 6). Calibration parameters."""
 
     speed: float = 1.0
@@ -154,7 +210,7 @@ plans)."""
 
 
 @dataclass(frozen=True)
-class PlannerParams:
+class PlannerParams(_Checked):
     """Satisficing CasADi planner, SPEC section 6."""
 
     horizon_s: float = 7.0
@@ -239,6 +295,7 @@ class PlannerParams:
         for name, value in SOLVER_DEFAULTS.get(self.solver, SOLVER_DEFAULTS["ipopt"]).items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
+        super().__post_init__()
 
     def with_solver(self, solver: str, keep: tuple[str, ...] = ()) -> "PlannerParams":
         """These parameters with another solver: each field of :data:`SOLVER_DEFAULTS` that has
@@ -250,7 +307,7 @@ class PlannerParams:
 
 
 @dataclass(frozen=True)
-class DriverParams:
+class DriverParams(_Checked):
     """One CEI driver: its risk threshold, goals and sub-model parameters."""
 
     rho: float = 0.65
@@ -298,6 +355,9 @@ def override(params: Any, values: dict[str, Any], where: str = "") -> Any:
                 raise ValueError(f"{path}: expected an integer, got {value!r}")
             if not math.isfinite(float(value)):
                 raise ValueError(f"{path}: expected a finite number, got {value!r}")
+            problem = out_of_range(type(params).__name__, key, value)
+            if problem:
+                raise ValueError(f"{path}: {problem}")
         elif isinstance(current, str) and not isinstance(value, str):
             raise ValueError(f"{path}: expected a string, got {value!r}")
         choices = get_args(get_type_hints(type(params)).get(key)) if isinstance(current, str) else ()

@@ -284,6 +284,16 @@ BAD = [
     ('pair = "cei/cei"\n[through]\ncontroller = "cei"\n', "pair: give either pair or through.controller, not both"),
     ('[grid]\npair = ["cei/cei", "sumo:SL2015/sumo:LC2013"]\n',
      "grid.pair[1]: sumo:LC2013 and sumo:SL2015 cannot share one run"),
+    # model parameters out of their range (params.LIMITS): rejected when read, not a failed run
+    ("[merge.cei]\nplanner = { tol = -1.0 }\n", "merge.cei.planner.tol: expected a number > 0, got -1.0"),
+    ("[through.cei]\nplanner = { max_iter = 0 }\n", "through.cei.planner.max_iter: expected an integer >= 1, got 0"),
+    ("[merge.cei]\nplanner = { constraint_fraction = 1.5 }\n",
+     "merge.cei.planner.constraint_fraction: expected a number in (0, 1], got 1.5"),
+    ("[merge.cei]\nvehicle = { length_m = 0 }\n", "merge.cei.vehicle.length_m: expected a number > 0, got 0.0"),
+    ("[merge.cei]\nplanner.weights = { speed = -1 }\n",
+     "merge.cei.planner.weights.speed: expected a number >= 0, got -1.0"),
+    ("[merge.cei]\ncommunication = { alpha_v = -0.3 }\n",
+     "merge.cei.communication.alpha_v: expected a number >= 0, got -0.3"),
 ]
 
 
@@ -329,3 +339,15 @@ def test_the_readme_example_is_a_valid_scenario(tmp_path):
     c = sc.runs[0].config
     assert c.driver_params("merge").belief.comfortable_accel_mps2 == 1.2
     assert dict(c.through_vtype) == {"lcCooperative": 1.0}
+
+
+def test_parameter_classes_reject_values_outside_their_limits_when_built():
+    from cei_sumo.params import DriverParams, PlannerParams, VehicleParams
+    with pytest.raises(ValueError, match=r"PlannerParams.tol: expected a number > 0, got -1"):
+        PlannerParams(tol=-1.0)
+    with pytest.raises(ValueError, match=r"VehicleParams.max_steer_rad: expected a number in \(0, 1.5708\]"):
+        VehicleParams(max_steer_rad=2.0)
+    with pytest.raises(ValueError, match=r"DriverParams.rho"):
+        DriverParams(rho=0.0)
+    # the solver's defaults fill unset fields before the check
+    assert PlannerParams(solver="fatrop").tol == 1e-8

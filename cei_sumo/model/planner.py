@@ -175,7 +175,7 @@ class Planner:
         The solver is the one ``planner.solver`` names (``fatrop``: :class:`.stage_planner.StagePlanner`);
         a ``Planner`` built directly is always IPOPT (the optimality benchmark's reference).
         """
-        key = (replace(params, rho=0.0), step_s, n_others)
+        key = (replace(params, rho=1.0), step_s, n_others)
         planner = _SHARED.get(key)
         if planner is None:
             kind = cls
