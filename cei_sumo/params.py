@@ -283,7 +283,11 @@ class PlannerParams(_Checked):
     otherwise kept for the whole 7 s horizon: 17 of 900 merging drivers stopped in the merge
     lane and never merged before the run ended."""
     retry_delay_s: float = 0.0
-    """Minimum time between two failed replans (0 = off, the paper's rule)."""
+    """Time from a replan that ended in an emergency plan to its retry, s (rounded to whole steps;
+    the emergency plan is executed meanwhile). 0: a retry every step, the paper's rule. In a
+    conflict without a feasible plan every retry is a capped solve (fatrop: up to 300 iterations,
+    2-4 s); on 45 of the paper scenario's runs 0.1 s gave the same outcome in all 45 at 39 % of
+    the CPU (analysis/paper_notes.md, round four)."""
     solver: Literal["ipopt", "fatrop"] = "ipopt"
     """NLP solver of the drivers' plans: ``ipopt`` (:class:`.model.planner.Planner`, the
     reference) or ``fatrop`` (:class:`.model.stage_planner.StagePlanner`: the same NLP in

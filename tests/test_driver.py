@@ -414,3 +414,20 @@ def test_a_step_off_the_plan_rerolls_the_continued_plan_from_the_actual_state(pl
     expected = driver.rollouts.open_loop(own, driver.plan_inputs)
     np.testing.assert_allclose(driver.plan_states, expected, rtol=0, atol=1e-9)
     assert driver.plan_states[-1, 1] < own[1] + VD * 7.0  # behind where the unbraked plan ends
+
+
+def test_retry_delay_retries_a_failed_replan_every_whole_number_of_steps(planners):
+    """``planner.retry_delay_s`` = 0.1 s: with no plan possible (rho below the merge lane's own
+    boundary risk), the first plan and then every 5th step retry, the emergency plan running in
+    between; 0 (the paper's rule) retries every step."""
+    for delay, every in ((0.1, 5), (0.0, 1)):
+        params = DriverParams(rho=0.01, is_merging=True, planner=replace(MERGE.planner, retry_delay_s=delay))
+        driver = CEIDriver(params, np.random.default_rng(1), VD, planner=planners["merge"])
+        own = np.array([LW, 170.0, ALONG, 19.47])
+        other = np.array([0.0, 135.6, ALONG, VD])
+        replanned = []
+        for k in range(16):
+            u = driver.step(own, other, 0.0)
+            replanned.append(bool(driver.trace()["replanned"]))
+            own, other = vehicle.step(own, u, VEH), vehicle.step(other, np.zeros(3), VEH)
+        assert [k for k, r in enumerate(replanned) if r] == list(range(0, 16, every)), delay

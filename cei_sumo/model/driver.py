@@ -71,6 +71,8 @@ class CEIDriver:
     ):
         self.params = params
         self.step_s = step_s
+        self._retry_delay_steps = int(round(params.planner.retry_delay_s / step_s))
+        """``planner.retry_delay_s`` in steps: a failed replan is retried this many steps later (0: every step)."""
         self.observer = Observer(params.communication, rng, other_initial_speed_mps, step_s)
         self.planner = planner if planner is not None else Planner.shared(params, step_s)
         self.n_points = self.planner.n_points
@@ -86,7 +88,8 @@ class CEIDriver:
         self._last_solution = None
         self._steps_since_solve = 0
         self._plan_life_steps = self.n_points
-        self._last_failed_replan_t = -math.inf
+        self._steps_since_failed_replan = math.inf
+        """Steps since the last replan that ended in an emergency plan (``planner.retry_delay_s``)."""
         self.t = 0.0
         self.replans = 0
         self.emergencies = 0
@@ -352,13 +355,13 @@ class CEIDriver:
         else:
             reason = "first"
         must = bool(reason)
-        delay = self.params.planner.retry_delay_s
-        if must and self.emergency_last and delay > 0 and self.t - self._last_failed_replan_t < delay:
-            must = False  # documented option, off by default: wait before retrying
+        self._steps_since_failed_replan += 1
+        if must and self.emergency_last and self._steps_since_failed_replan < self._retry_delay_steps:
+            must = False  # planner.retry_delay_s: the emergency plan continues until the next retry
         if must:
             status, iterations = self._replan(own, belief, reason)
             if self.emergency_last:
-                self._last_failed_replan_t = self.t
+                self._steps_since_failed_replan = 0
             risk = self.evaluate(self.plan_states[1:], belief)
             self._row.update(replanned=True, replan_reason=reason, emergency=self.emergency_last,
                              solver_status=status, solver_iterations=iterations)
