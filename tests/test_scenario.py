@@ -94,7 +94,22 @@ def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
         pp = conv.runs[0].config.driver_params(role).planner
         assert (pp.solver, pp.constraint_fraction, pp.first_max_iter, pp.max_iter, pp.retry_max_iter, pp.tol,
                 pp.unconverged_fallback, pp.objective_scale) == ("fatrop", 0.6, 300, 100, 20, 1e-4, True, 1.0)
-        assert paper.runs[0].config.driver_params(role).planner.solver == "ipopt"
+
+
+def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_setting_pinned():
+    from cei_sumo.params import SOLVER_DEFAULTS, DriverParams
+
+    paper = load_scenario(SCENARIOS / "paper.toml")
+    for role in ("merge", "through"):
+        table = dict(dict(paper.runs[0].config.merge_params if role == "merge" else paper.runs[0].config.through_params)
+                     ["planner"])
+        # pinned in the file, so that the committed batch does not move with the solver's defaults
+        assert {k: table[k] for k in SOLVER_DEFAULTS["fatrop"]} == SOLVER_DEFAULTS["fatrop"]
+        pp = paper.runs[0].config.driver_params(role).planner
+        assert (pp.solver, pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.retry_delay_s) == (
+            "fatrop", False, 0.6, True, 0.1)
+    # the single runs and the plugin keep the early-stopped IPOPT planner
+    assert DriverParams().planner.solver == "ipopt"
 
 
 # -- expansion, run ids, seeds ----------------------------------------------------------------
