@@ -116,7 +116,7 @@ def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:
         iterations += sol.iterations
         verdict = driver.judge(sol, rec["own"], rec["belief"], rec["params"].rho)
         tried.append((label, sol, verdict))
-        if driver.stop_after(label, verdict):
+        if driver.stop_after(label, verdict, rec["reason"]):
             break
     best = driver.pick(tried)
     if best is None:

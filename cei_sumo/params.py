@@ -255,6 +255,10 @@ class PlannerParams(_Checked):
     """Solve every initial guess and keep the lowest-cost acceptable plan (slower), instead of
     the first converged acceptable one in the order: continued plan, then the tactical
     guesses from the least to the most risky roll-out."""
+    reconsider_on_risk: bool = False
+    """On a replan for risk, also solve the tactical guesses when the continued plan's solve
+    converged to an acceptable plan, and take the cheapest (``best_of_guesses`` decides among the
+    tactical guesses themselves). Off: the continued plan is kept at once."""
     warm_start_primal: bool = False
     """Start IPOPT at an initial guess that has no multipliers (the tactical guesses, a
     continued plan whose solve is too old) as a warm start with zero multipliers

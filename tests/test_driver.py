@@ -431,3 +431,20 @@ def test_retry_delay_retries_a_failed_replan_every_whole_number_of_steps(planner
             replanned.append(bool(driver.trace()["replanned"]))
             own, other = vehicle.step(own, u, VEH), vehicle.step(other, np.zeros(3), VEH)
         assert [k for k, r in enumerate(replanned) if r] == list(range(0, 16, every)), delay
+
+
+def test_reconsider_on_risk_solves_the_tactical_guesses_beside_an_acceptable_continued_plan(planners):
+    """The pick rule's early stop (``stop_after``): a converged acceptable continued plan ends the
+    search, except on a risk replan with ``planner.reconsider_on_risk``; a tactical guess ends it
+    only without ``best_of_guesses``; an unconverged or unacceptable solve never does."""
+    ok, unconverged, risky = (True, True, None), (False, True, None), (True, False, None)
+    for reconsider in (False, True):
+        for best in (False, True):
+            params = replace(THROUGH, planner=replace(THROUGH.planner, reconsider_on_risk=reconsider,
+                                                      best_of_guesses=best))
+            d = CEIDriver(params, np.random.default_rng(0), VD, planner=planners["through"])
+            assert d.stop_after("continued", ok, "plan_end")
+            assert d.stop_after("continued", ok, "risk") is (not reconsider)
+            assert d.stop_after("ahead", ok, "risk") is (not best)
+            assert not any(d.stop_after(label, v, "risk") for label in ("continued", "behind")
+                           for v in (unconverged, risky))

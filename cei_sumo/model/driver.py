@@ -211,12 +211,17 @@ class CEIDriver:
         states = self.rollouts.open_loop(own, sol.inputs)
         return converged, max(self.evaluate(states[1:], belief)) <= rho, states
 
-    def stop_after(self, label: str, verdict) -> bool:
+    def stop_after(self, label: str, verdict, reason: str = "") -> bool:
         """The pick rule's early stop: a converged, acceptable continued plan is kept at once
-        (the driver refines its current manoeuvre); the tactical guesses are all solved and
-        compared (or, without ``best_of_guesses``, the first converged acceptable one is taken)."""
+        (the driver refines its current manoeuvre; with ``planner.reconsider_on_risk``, not on a
+        replan for risk, whose tactical guesses are solved and compared with it); the tactical
+        guesses are all solved and compared (or, without ``best_of_guesses``, the first
+        converged acceptable one is taken)."""
         converged, acceptable, _ = verdict
-        return converged and acceptable and (label == "continued" or not self.params.planner.best_of_guesses)
+        pp = self.params.planner
+        if label == "continued":
+            return converged and acceptable and not (pp.reconsider_on_risk and reason == "risk")
+        return converged and acceptable and not pp.best_of_guesses
 
     def pick(self, tried):
         """The plan taken from the solves ``[(label, solution, verdict)]`` tried so far:
@@ -269,7 +274,7 @@ class CEIDriver:
             if not verdict[0]:
                 self.solver_failures += 1
             tried.append((label, sol, verdict))
-            if self.stop_after(label, verdict):
+            if self.stop_after(label, verdict, reason):
                 break
         best = self.pick(tried)
         if self.replan_log is not None:
