@@ -83,8 +83,8 @@ def production_params(solver: str) -> dict:
     """Each role's driver parameter overrides (tables, as in a scenario) of a production planner.
 
     ``paper``: the drivers of the packaged paper scenario (``scenarios/paper.toml``, whatever
-    planner it sets; today none, the default); ``fatrop``: fatrop with its defaults; ``ipopt``:
-    the default planner (IPOPT with its early stop)."""
+    planner it sets; since round four converged fatrop drivers); ``fatrop``: fatrop with its
+    defaults; ``ipopt``: the default planner (IPOPT with its early stop)."""
     if solver == "paper":
         from .scenario import load_scenario
         from .simulation import _thaw
