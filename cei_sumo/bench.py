@@ -1,4 +1,7 @@
-"""Benchmarks (commands, not tests): ``python -m cei_sumo.bench planner | traffic | optimality``.
+"""Benchmarks (commands, not tests): ``python -m cei_sumo.bench planner | traffic | optimality | closed-loop``.
+
+``closed-loop``: the paper scenario's runs with its drivers and with the optimality benchmark's
+reference planner: does the same vehicle go first, with the same headway (:mod:`cei_sumo.solver_independence`)?
 
 ``optimality``: recorded replans re-solved by the production planner, a tightly converged IPOPT
 reference and IPOPT at the production tolerance (:mod:`cei_sumo.optimality`).
@@ -136,6 +139,12 @@ def _bench_optimality(args: argparse.Namespace) -> int:
     return optimality_main(args)
 
 
+def _bench_closed_loop(args: argparse.Namespace) -> int:
+    from .solver_independence import main as closed_loop_main
+
+    return closed_loop_main(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m cei_sumo.bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="what", required=True)
@@ -162,6 +171,11 @@ def main(argv: list[str] | None = None) -> int:
                         "drivers of scenarios/paper.toml; ipopt: the default planner, early-stopped; fatrop: "
                         "fatrop with its defaults)")
     o.set_defaults(func=_bench_optimality)
+    c = sub.add_parser("closed-loop", help="the paper scenario's runs with its drivers and with the reference planner")
+    c.add_argument("--seeds", type=int, default=10, help="repetitions per condition (default 10: 90 runs, hours)")
+    c.add_argument("--scenario", default="paper", help="scenario name or file (default: the packaged paper scenario)")
+    c.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    c.set_defaults(func=_bench_closed_loop)
     t = sub.add_parser("traffic", help="steps/s of a traffic scenario with and without CEI merging")
     t.add_argument("scenario", nargs="?", default="scenarios/traffic.toml")
     t.set_defaults(func=bench_traffic)

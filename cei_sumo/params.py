@@ -188,7 +188,7 @@ class CostWeights(_Checked):
 
 SOLVER_DEFAULTS = {
     "ipopt": {"first_max_iter": 100, "max_iter": 30, "retry_max_iter": 4, "tol": 1.0e-4, "unconverged_fallback": True,
-              "objective_scale": 1.0},
+              "objective_scale": 1.0, "early_stop": True},
     # replaying 39 recorded replans, converged fatrop solves took 7-155 iterations (first plans
     # 63-155, plan-end 7-21), so IPOPT's caps are too small; at tol 1e-4 a through driver's plan
     # cost 4.7e-6 where the tight IPOPT reference (tol 1e-8) found 7e-11, 3e-2 off on plan-end
@@ -202,7 +202,7 @@ SOLVER_DEFAULTS = {
     # converged: 4126 emergency plans in 13 merging drivers, 5 never merged. At 200/300: 404
     # emergency plans, every driver merged
     "fatrop": {"first_max_iter": 300, "max_iter": 200, "retry_max_iter": 300, "tol": 1.0e-8,
-               "unconverged_fallback": False, "objective_scale": 1.0e-2},
+               "unconverged_fallback": False, "objective_scale": 1.0e-2, "early_stop": False},
 }
 """Per ``planner.solver``: the iteration caps, the tolerance and the unconverged fallback that apply
 when a scenario does not set them (the early-stopped IPOPT planner's, and fatrop's for converged
@@ -279,6 +279,12 @@ class PlannerParams(_Checked):
     solver's, :data:`SOLVER_DEFAULTS`). SPEC section 6: an unconverged solve gives no plan
     (fatrop's default). The early-stopped IPOPT planner keeps the fallback its committed
     results were made with (held ``unconverged_plan_s`` only)."""
+    early_stop: bool = None  # type: ignore[assignment]
+    """IPOPT only: stop a solve at its first acceptable iterate (``acceptable_iter`` 1,
+    ``acceptable_tol`` 1e-2: the early-stopped default planner) rather than at ``tol`` (unset: the
+    solver's, :data:`SOLVER_DEFAULTS`). False with ``tol = 1e-8`` and ``objective_scale = 1`` is the
+    optimality benchmark's reference, which ``python -m cei_sumo.bench closed-loop`` drives in
+    closed loop. fatrop has no early stop (its "acceptable" point is not a converged plan)."""
     unconverged_plan_s: float = 1.0
     """With ``replan_at_plan_end``: a plan the evaluator accepted from an *unconverged* solve
     (typically the retry after an emergency plan, a few iterations from the emergency roll-out) is
@@ -374,4 +380,8 @@ def override(params: Any, values: dict[str, Any], where: str = "") -> Any:
         changes[key] = value
     if isinstance(params, PlannerParams) and "solver" in changes:  # the new solver's caps, unless set here
         params = params.with_solver(changes["solver"], keep=tuple(changes))
-    return replace(params, **changes)
+    result = replace(params, **changes)
+    if isinstance(result, PlannerParams) and result.solver == "fatrop" and result.early_stop:
+        path = f"{where}.early_stop" if where else "early_stop"
+        raise ValueError(f"{path}: fatrop has no early stop (its acceptable point is not a converged plan), got true")
+    return result

@@ -113,3 +113,28 @@ def test_the_default_production_planner_is_the_paper_scenarios_drivers():
     for role in ("merge", "through"):
         assert override(DriverParams(), roles[role]).planner == paper.driver_params(role).planner
     assert optimality.production_params("ipopt") == {"merge": {}, "through": {}}
+
+
+def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
+    """``bench closed-loop``: the reference planner keeps the scenario's caps and pick rule and
+    swaps the solver for the optimality reference; the same outcome is the same vehicle first with
+    headways within 1 m."""
+    from cei_sumo.params import DriverParams, override
+    from cei_sumo.solver_independence import reference_planner, same_outcome
+
+    paper = optimality.production_params("paper")["merge"]["planner"]
+    ref = reference_planner(paper)
+    assert ref["solver"] == "ipopt" and ref["tol"] == optimality.REFERENCE_IPOPT["tol"]
+    assert ref["early_stop"] is False and ref["unconverged_fallback"] is False and ref["objective_scale"] == 1.0
+    assert all(ref[k] == paper[k] for k in paper if k not in ("solver", "tol", "objective_scale", "early_stop",
+                                                              "unconverged_fallback"))
+    planner = override(DriverParams(is_merging=True), {"planner": ref}).planner
+    assert planner.solver == "ipopt" and planner.early_stop is False and planner.max_iter == paper["max_iter"]
+
+    a = {"merged_first": False, "headway_at_crossing_m": -8.0}
+    assert same_outcome(a, {"merged_first": False, "headway_at_crossing_m": -8.9})
+    assert not same_outcome(a, {"merged_first": False, "headway_at_crossing_m": -9.1})
+    assert not same_outcome(a, {"merged_first": True, "headway_at_crossing_m": -8.0})
+    none = {"merged_first": None, "headway_at_crossing_m": None}
+    assert same_outcome(none, dict(none)) and not same_outcome(none, a)
+    assert not same_outcome({"merged_first": False, "headway_at_crossing_m": float("nan")}, a)

@@ -315,3 +315,24 @@ def test_blocked_planner_has_70_blocks_and_holds_each_input_for_5_steps(blocked_
 def test_block_length_not_a_multiple_of_the_step_is_refused(block_s):
     with pytest.raises(ValueError, match=r"planner\.block_s"):
         Planner(DriverParams(planner=PlannerParams(block_s=block_s)), STEP_S)
+
+
+# -- early stop against a converged solve ----------------------------------------------------------
+
+
+def test_early_stop_is_a_planner_parameter_and_off_means_converged_to_tol(merge_planner):
+    """``planner.early_stop`` (IPOPT's default planner: on) stops at the first acceptable iterate;
+    off, with ``tol`` 1e-8, the same solve from the same guess runs on to a converged optimum that
+    is no worse (the optimality benchmark's reference, driven in closed loop by ``bench closed-loop``)."""
+    assert PlannerParams().early_stop is True and PlannerParams(solver="fatrop").early_stop is False
+    assert PlannerParams().with_solver("fatrop").early_stop is False
+    converged = DriverParams(rho=0.625, is_merging=True,
+                             planner=PlannerParams(tol=1e-8, early_stop=False, first_max_iter=3000, max_iter=3000))
+    tight = Planner(converged)
+    p, own, w0 = paper_merge_problem(merge_planner, MERGE, dv_kmh=20.0, gap_m=40.0)
+    early = merge_planner.solve(p, own, w0, max_iter=100)
+    full = tight.solve(p, own, w0, max_iter=3000)
+    assert early.status == "Solved_To_Acceptable_Level", early.status
+    assert full.status == "Solve_Succeeded", full.status
+    assert full.iterations > early.iterations
+    assert full.cost < early.cost, (full.cost, early.cost)  # measured: 39.23 against 41.88

@@ -24,11 +24,11 @@ from cei_sumo.model.driver import CEIDriver
 from cei_sumo.model.planner import Planner
 from cei_sumo.model.stage_planner import StagePlanner
 from cei_sumo.optimality import REFERENCE_IPOPT
-from cei_sumo.params import PlannerParams
+from cei_sumo.params import PlannerParams, override
 
 from test_planner import LW, MERGE, N, PURSUIT, VD, VEH, paper_merge_problem
 
-FATROP = replace(MERGE, planner=replace(MERGE.planner, solver="fatrop", first_max_iter=300, max_iter=100))
+FATROP = replace(MERGE, planner=replace(MERGE.planner, solver="fatrop", early_stop=False, first_max_iter=300, max_iter=100))
 """fatrop converges (no early stop) in 50-150 iterations from the tactical guesses: higher caps."""
 
 
@@ -83,7 +83,7 @@ def test_the_acceleration_weight_adds_its_term_to_both_nlps(reference):
     expected += 0.02 * w * float(np.sum(accel**2))
     with_accel = Planner(params, ipopt_options=REFERENCE_IPOPT)
     f_ipopt = float(with_accel._cold.get_function("nlp_f")(with_accel.pack(states, inputs), p)[0])
-    stage = StagePlanner(replace(params, planner=replace(params.planner, solver="fatrop")))
+    stage = StagePlanner(replace(params, planner=replace(params.planner, solver="fatrop", early_stop=False)))
     w_stage = stage.pack(states, inputs)
     w_stage[stage._z_idx[0]] = np.r_[own, np.zeros(3)]
     f_stage = float(ca.Function("f", [stage._w_sym, stage._p_sym], [stage._nlp["f"]])(w_stage, p))
@@ -140,3 +140,7 @@ def test_a_bad_solver_and_input_blocks_are_refused():
         Planner(replace(MERGE, planner=PlannerParams(solver="snopt")))
     with pytest.raises(ValueError, match="planner.block_s"):
         StagePlanner(replace(FATROP, planner=replace(FATROP.planner, block_s=0.1)))
+    with pytest.raises(ValueError, match="planner.early_stop"):
+        StagePlanner(replace(FATROP, planner=replace(FATROP.planner, early_stop=True)))
+    with pytest.raises(ValueError, match=r"^merge.cei.planner.early_stop: fatrop has no early stop"):
+        override(MERGE, {"planner": {"solver": "fatrop", "early_stop": True}}, "merge.cei")

@@ -57,6 +57,9 @@ class StagePlanner(Planner):
         if self.block_steps != 1:
             raise ValueError(f"planner.block_s: the fatrop solver takes one input per step "
                              f"({self.step_s} s), got {self.params.planner.block_s!r}")
+        if self.params.planner.early_stop:
+            raise ValueError("planner.early_stop: fatrop has no early stop (its acceptable point is not a "
+                             "converged plan), got True")
         veh = self.params.vehicle
         N, dt = self.n_points, self.step_s
         Z = ca.SX.sym("Z", N_STATE, N + 1)

@@ -1,0 +1,94 @@
+"""Is the closed loop a property of the model or of its solver? ``python -m cei_sumo.bench closed-loop``.
+
+The paper scenario's runs (``scenarios/paper.toml``, its seeds and risk thresholds) of the nine
+conditions, the first ``--seeds`` repetitions of each, are run twice: with the scenario's own
+drivers (production) and with the same drivers whose planner is the optimality benchmark's
+reference (:data:`cei_sumo.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-8, no
+acceptable-level stop, IPOPT's own gradient-based scaling, eq. 1 unscaled, no unconverged
+fallback; the caps, the guesses and the pick rule are the scenario's). A run has the *same
+outcome* when the same vehicle goes first and the headways at the crossing are within 1 m
+(issue 14: in at least 95 % of runs). It ends with one line:
+``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
+
+A reference run costs several times a production run (IPOPT's iterations on the whole KKT
+system), so ``--seeds 10`` (90 pairs) takes hours on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+HEADWAY_TOLERANCE_M = 1.0
+"""Two runs have the same outcome when their headways at the crossing differ by at most this, m."""
+
+OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "merged_before_end",
+                  "through_kept_speed", "wall_time_s")
+
+
+def reference_planner(planner: dict) -> dict:
+    """A scenario's planner table with the optimality benchmark's reference solver (module docstring)."""
+    from .optimality import REFERENCE_IPOPT
+
+    return dict(planner, solver="ipopt", tol=REFERENCE_IPOPT["tol"], early_stop=False, objective_scale=1.0,
+                unconverged_fallback=False)
+
+
+def same_outcome(a: dict, b: dict) -> bool:
+    """The same vehicle first and the headways at the crossing within :data:`HEADWAY_TOLERANCE_M`
+    (two runs without a crossing count as the same)."""
+    if a["merged_first"] != b["merged_first"]:
+        return False
+    ha, hb = a["headway_at_crossing_m"], b["headway_at_crossing_m"]
+    if ha is None or hb is None or ha != ha or hb != hb:
+        return (ha is None or ha != ha) and (hb is None or hb != hb)
+    return abs(ha - hb) <= HEADWAY_TOLERANCE_M
+
+
+def _run(job: tuple[str, str, int]) -> tuple[str, str, dict]:
+    from .scenario import _freeze, _thaw, load_scenario
+    from .simulation import run
+
+    scenario_name, run_id, reference = job
+    config = next(r.config for r in load_scenario(scenario_name).runs if r.run_id == run_id)
+    if reference:
+        roles = {}
+        for role in ("merge", "through"):
+            params = _thaw(getattr(config, f"{role}_params"))
+            params["planner"] = reference_planner(params.get("planner", {}))
+            roles[f"{role}_params"] = _freeze(params)
+        config = replace(config, **roles)
+    summary = run(config).summary
+    return run_id, "reference" if reference else "production", {k: summary.get(k) for k in OUTCOME_FIELDS}
+
+
+def main(args: argparse.Namespace) -> int:
+    from .scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    runs = [r for r in scenario.runs if r.repetition < args.seeds]
+    jobs = [(args.scenario, r.run_id, ref) for r in runs for ref in (False, True)]
+    print(f"closed loop: {len(runs)} runs of {scenario.name} ({args.seeds} per condition), each with its own "
+          f"drivers and with the reference planner, {args.workers} workers")
+    results: dict[str, dict[str, dict]] = {}
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        for run_id, which, outcome in pool.map(_run, jobs):
+            results.setdefault(run_id, {})[which] = outcome
+    same = 0
+    print("| run | production: first, headway m | reference: first, headway m | same | wall s: production / reference |")
+    print("| --- | --- | --- | --- | --- |")
+    for r in runs:
+        p, q = results[r.run_id]["production"], results[r.run_id]["reference"]
+        ok = same_outcome(p, q)
+        same += ok
+
+        def cell(o):
+            h = o["headway_at_crossing_m"]
+            return f"{o['merged_first']}, {h:+.1f}" + (" collision" if o["collision"] else "") if h is not None else "no crossing"
+        print(f"| {r.run_id} | {cell(p)} | {cell(q)} | {'yes' if ok else 'no'} | "
+              f"{p['wall_time_s']:.1f} / {q['wall_time_s']:.1f} |")
+    firsts = [sum(bool(results[r.run_id][w]["merged_first"]) for r in runs) for w in ("production", "reference")]
+    print(f"closed loop: {len(runs)} runs; same outcome in {same} ({100.0 * same / max(len(runs), 1):.0f} %); "
+          f"merged first: production {firsts[0]}, reference {firsts[1]}")
+    return 0
