@@ -106,8 +106,8 @@ def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_setting_
         # pinned in the file, so that the committed batch does not move with the solver's defaults
         assert {k: table[k] for k in SOLVER_DEFAULTS["fatrop"]} == SOLVER_DEFAULTS["fatrop"]
         pp = paper.runs[0].config.driver_params(role).planner
-        assert (pp.solver, pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.retry_delay_s) == (
-            "fatrop", False, 0.6, True, 0.1)
+        assert (pp.solver, pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.reconsider_on_risk,
+                pp.retry_delay_s) == ("fatrop", False, 0.6, True, True, 0.1)
     # the single runs and the plugin keep the early-stopped IPOPT planner
     assert DriverParams().planner.solver == "ipopt"
 
