@@ -87,10 +87,10 @@ def production_params(solver: str) -> dict:
     defaults; ``ipopt``: the default planner (IPOPT with its early stop)."""
     if solver == "paper":
         from .scenario import load_scenario
-        from .simulation import _thaw
+        from .params import thaw
 
         config = load_scenario("paper").runs[0].config
-        return {"merge": _thaw(dict(config.merge_params)), "through": _thaw(dict(config.through_params))}
+        return {"merge": thaw(config.merge_params), "through": thaw(config.through_params)}
     if solver == "fatrop":
         from .model.stage_planner import FATROP_PLANNER
 

@@ -340,6 +340,21 @@ class DriverParams(_Checked):
     pure_pursuit: PurePursuitParams = field(default_factory=PurePursuitParams)
 
 
+def freeze(value: Any) -> Any:
+    """A (nested) parameter table as nested ``(name, value)`` tuples: hashable, for frozen run
+    configurations (``RunConfig.merge_params``); :func:`thaw` undoes it."""
+    if isinstance(value, dict):
+        return tuple((k, freeze(v)) for k, v in value.items())
+    return value
+
+
+def thaw(value: Any) -> Any:
+    """The (nested) table of :func:`freeze`'s tuples (a value that is not such a tuple, as is)."""
+    if isinstance(value, tuple) and all(isinstance(x, tuple) and len(x) == 2 for x in value):
+        return {k: thaw(v) for k, v in value}
+    return value
+
+
 def override(params: Any, values: dict[str, Any], where: str = "") -> Any:
     """Return a copy of a (nested) parameter dataclass with ``values`` replaced.
 

@@ -55,6 +55,8 @@ from typing import Any
 import numpy as np
 
 from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, VehicleParams, override
+from .params import freeze as _freeze
+from .params import thaw as _thaw
 from .simulation import CONTROLLERS, ROLES, RunConfig
 from .sumo.baseline import LANECHANGE_DURATION_S, LATERAL_RESOLUTION_M
 
@@ -557,13 +559,3 @@ def _label_value(i: int, value: Any) -> str:
     return f"v{i}"
 
 
-def _freeze(value: Any) -> Any:
-    if isinstance(value, dict):
-        return tuple((k, _freeze(v)) for k, v in value.items())
-    return value
-
-
-def _thaw(value: Any) -> Any:
-    if isinstance(value, tuple) and all(isinstance(x, tuple) and len(x) == 2 for x in value):
-        return {k: _thaw(v) for k, v in value}
-    return value

@@ -37,7 +37,7 @@ from .controller import ControlledVehicle, PairController
 from .metrics import json_value, outcome, ttc_series_after_crossing
 from .model.geometry import vehicles_collide
 from .model.keep_lane import KeepLaneDriver
-from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, override
+from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, override, thaw
 from .sumo import baseline
 from .sumo.bridge import SumoBridge
 from .sumo.network import MergeFrame, default_network, read_merge_network
@@ -141,13 +141,8 @@ class RunConfig:
             is_merging=role == "merge",
             desired_speed_mps=self.through_speed_mps,
         )
-        values = dict(self.merge_params if role == "merge" else self.through_params)
-        return override(base, _thaw(values), where=f"{role}_params")
-
-
-def _thaw(values: dict) -> dict:
-    return {k: _thaw(dict(v)) if isinstance(v, tuple) and v and isinstance(v[0], tuple) else v
-            for k, v in values.items()}
+        return override(base, thaw(self.merge_params if role == "merge" else self.through_params),
+                        where=f"{role}_params")
 
 
 @dataclass

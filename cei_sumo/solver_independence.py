@@ -47,7 +47,8 @@ def same_outcome(a: dict, b: dict) -> bool:
 
 
 def _run(job: tuple[str, str, int]) -> tuple[str, str, dict]:
-    from .scenario import _freeze, _thaw, load_scenario
+    from .params import freeze, thaw
+    from .scenario import load_scenario
     from .simulation import run
 
     scenario_name, run_id, reference = job
@@ -55,9 +56,9 @@ def _run(job: tuple[str, str, int]) -> tuple[str, str, dict]:
     if reference:
         roles = {}
         for role in ("merge", "through"):
-            params = _thaw(getattr(config, f"{role}_params"))
+            params = thaw(getattr(config, f"{role}_params"))
             params["planner"] = reference_planner(params.get("planner", {}))
-            roles[f"{role}_params"] = _freeze(params)
+            roles[f"{role}_params"] = freeze(params)
         config = replace(config, **roles)
     summary = run(config).summary
     return run_id, "reference" if reference else "production", {k: summary.get(k) for k in OUTCOME_FIELDS}
@@ -70,7 +71,7 @@ def main(args: argparse.Namespace) -> int:
     runs = [r for r in scenario.runs if r.repetition < args.seeds]
     jobs = [(args.scenario, r.run_id, ref) for r in runs for ref in (False, True)]
     print(f"closed loop: {len(runs)} runs of {scenario.name} ({args.seeds} per condition), each with its own "
-          f"drivers and with the reference planner, {args.workers} workers")
+          f"drivers and with the reference planner, {args.workers} worker{'s' if args.workers != 1 else ''}")
     results: dict[str, dict[str, dict]] = {}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         for run_id, which, outcome in pool.map(_run, jobs):

@@ -98,11 +98,11 @@ def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
 
 def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_setting_pinned():
     from cei_sumo.params import SOLVER_DEFAULTS, DriverParams
-    from cei_sumo.simulation import _thaw
+    from cei_sumo.params import thaw
 
     paper = load_scenario(SCENARIOS / "paper.toml")
     for role in ("merge", "through"):
-        table = _thaw(dict(getattr(paper.runs[0].config, f"{role}_params")))["planner"]
+        table = thaw(getattr(paper.runs[0].config, f"{role}_params"))["planner"]
         # pinned in the file, so that the committed batch does not move with the solver's defaults
         assert {k: table[k] for k in SOLVER_DEFAULTS["fatrop"]} == SOLVER_DEFAULTS["fatrop"]
         pp = paper.runs[0].config.driver_params(role).planner
