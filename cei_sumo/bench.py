@@ -36,6 +36,16 @@ def _percentiles(values) -> str:
             f"max {v.max():.1f}  mean {v.mean():.1f}")
 
 
+def _peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MB (``ru_maxrss``: KiB on Linux, bytes on macOS)."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return float("nan")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024.0 * 1024.0) if sys.platform == "darwin" else peak / 1024.0
+
+
 def bench_planner(args: argparse.Namespace) -> int:
     from .model.belief import believe
     from .model.driver import CEIDriver
@@ -86,6 +96,7 @@ def bench_planner(args: argparse.Namespace) -> int:
         print(f"  of which NLP function evaluations (CasADi): {sum(evals) / sum(replans):.0%}; "
               f"the rest (the solver's own work) per replan: {_percentiles(rest)}")
     print(f"runs: {sim_s:.1f} s simulated in {wall_s:.1f} s wall (real-time factor {sim_s / max(wall_s, 1e-9):.2f})")
+    print(f"peak memory (RSS) of this process, one worker's worth: {_peak_rss_mb():.0f} MB")
 
     driver = CEIDriver(DriverParams(rho=0.625, is_merging=True), np.random.default_rng(0), 27.8)
     own = np.array([3.5, 170.0, np.pi / 2, 19.5])
