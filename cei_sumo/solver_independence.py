@@ -10,8 +10,8 @@ outcome* when the same vehicle goes first and the headways at the crossing are w
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-A reference run costs several times a production run (IPOPT's iterations on the whole KKT
-system), so ``--seeds 10`` (90 pairs) takes hours on 2 cores.
+Measured on 27 runs (2 shared cores): a reference run took 4-156 s, about as long as a
+production run under the same load, so ``--seeds 10`` (90 pairs) takes about an hour.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from dataclasses import replace
 HEADWAY_TOLERANCE_M = 1.0
 """Two runs have the same outcome when their headways at the crossing differ by at most this, m."""
 
-OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "merged_before_end",
-                  "through_kept_speed", "wall_time_s")
+OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "wall_time_s")
+"""The summary fields kept of each run (those compared and printed)."""
 
 
 def reference_planner(planner: dict) -> dict:
@@ -46,13 +46,12 @@ def same_outcome(a: dict, b: dict) -> bool:
     return abs(ha - hb) <= HEADWAY_TOLERANCE_M
 
 
-def _run(job: tuple[str, str, int]) -> tuple[str, str, dict]:
+def _run(job: tuple) -> tuple[str, str, dict]:
+    """One run ``(run_id, RunConfig, reference)``: its id, which drivers, its :data:`OUTCOME_FIELDS`."""
     from .params import freeze, thaw
-    from .scenario import load_scenario
     from .simulation import run
 
-    scenario_name, run_id, reference = job
-    config = next(r.config for r in load_scenario(scenario_name).runs if r.run_id == run_id)
+    run_id, config, reference = job
     if reference:
         roles = {}
         for role in ("merge", "through"):
@@ -64,12 +63,20 @@ def _run(job: tuple[str, str, int]) -> tuple[str, str, dict]:
     return run_id, "reference" if reference else "production", {k: summary.get(k) for k in OUTCOME_FIELDS}
 
 
+def _cell(outcome: dict) -> str:
+    """A run's outcome in the table: who went first and the headway (and a collision)."""
+    h = outcome["headway_at_crossing_m"]
+    if h is None:
+        return "no crossing"
+    return f"{outcome['merged_first']}, {h:+.1f}" + (" collision" if outcome["collision"] else "")
+
+
 def main(args: argparse.Namespace) -> int:
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     runs = [r for r in scenario.runs if r.repetition < args.seeds]
-    jobs = [(args.scenario, r.run_id, ref) for r in runs for ref in (False, True)]
+    jobs = [(r.run_id, r.config, ref) for r in runs for ref in (False, True)]
     print(f"closed loop: {len(runs)} runs of {scenario.name} ({args.seeds} per condition), each with its own "
           f"drivers and with the reference planner, {args.workers} worker{'s' if args.workers != 1 else ''}")
     results: dict[str, dict[str, dict]] = {}
@@ -83,11 +90,7 @@ def main(args: argparse.Namespace) -> int:
         p, q = results[r.run_id]["production"], results[r.run_id]["reference"]
         ok = same_outcome(p, q)
         same += ok
-
-        def cell(o):
-            h = o["headway_at_crossing_m"]
-            return f"{o['merged_first']}, {h:+.1f}" + (" collision" if o["collision"] else "") if h is not None else "no crossing"
-        print(f"| {r.run_id} | {cell(p)} | {cell(q)} | {'yes' if ok else 'no'} | "
+        print(f"| {r.run_id} | {_cell(p)} | {_cell(q)} | {'yes' if ok else 'no'} | "
               f"{p['wall_time_s']:.1f} / {q['wall_time_s']:.1f} |")
     firsts = [sum(bool(results[r.run_id][w]["merged_first"]) for r in runs) for w in ("production", "reference")]
     print(f"closed loop: {len(runs)} runs; same outcome in {same} ({100.0 * same / max(len(runs), 1):.0f} %); "
