@@ -143,9 +143,15 @@ class CommunicationParams(_Checked):
     alpha_a: float = 0.1
     """Scale of the Wiener noise on observed acceleration, m/s^2 per unit W."""
     noise: Literal["wiener", "ou"] = "wiener"
-    """``wiener`` (the paper) or ``ou``: a mean-reverting Ornstein-Uhlenbeck variant."""
+    """``wiener`` (eq. 2 as printed: the bias on the observed speed grows as ``alpha_v sqrt(t)``) or
+    ``ou``: a mean-reverting Ornstein-Uhlenbeck variant, whose bias stays near
+    ``alpha_v / sqrt(2 k_ou)`` (0.3 m/s at the defaults). ``scenarios/paper.toml`` uses ``ou``:
+    the observer of the paper's reference [15] (Siebinga et al.'s published 1-D CEI code) adds
+    Wiener increments to a lagging observation that relaxes to the true speed at 0.5/s, which
+    is this process (``analysis/paper_notes.md``, round six)."""
     ou_reversion_per_s: float = 0.5
-    """Mean-reversion rate of the ``ou`` variant, 1/s (unused for ``wiener``)."""
+    """Mean-reversion rate of the ``ou`` variant, 1/s (unused for ``wiener``): 0.5/s, the relaxation
+    rate of [15]'s observer (a gain of 0.5 dt per step)."""
 
 
 @dataclass(frozen=True)

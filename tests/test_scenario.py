@@ -96,7 +96,7 @@ def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
                 pp.unconverged_fallback, pp.objective_scale) == ("fatrop", 0.6, 300, 100, 20, 1e-4, True, 1.0)
 
 
-def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_setting_pinned():
+def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_and_noise_setting_pinned():
     from cei_sumo.params import SOLVER_DEFAULTS, DriverParams
     from cei_sumo.params import thaw
 
@@ -108,8 +108,11 @@ def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_setting_
         pp = paper.runs[0].config.driver_params(role).planner
         assert (pp.solver, pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.reconsider_on_risk,
                 pp.retry_delay_s) == ("fatrop", False, 0.6, True, True, 0.1)
-    # the single runs and the plugin keep the early-stopped IPOPT planner
+        comm = paper.runs[0].config.driver_params(role).communication
+        assert (comm.noise, comm.ou_reversion_per_s, comm.alpha_v, comm.alpha_a) == ("ou", 0.5, 0.3, 0.1)
+    # the single runs and the plugin keep the early-stopped IPOPT planner and the printed Wiener noise
     assert DriverParams().planner.solver == "ipopt"
+    assert DriverParams().communication.noise == "wiener"
 
 
 # -- expansion, run ids, seeds ----------------------------------------------------------------

@@ -18,7 +18,11 @@ Decisions recorded here (the paper and SPEC are silent on them):
   first observation is noise-free (``W_0 = 0``, the textbook start of a Wiener process), and
   each later call first advances ``W`` by one increment. The optional ``ou`` variant uses the
   Euler-Maruyama step ``W_{k+1} = W_k - k_ou W_k dt + sqrt(dt) xi_k`` of
-  ``dW = -k_ou W dt + dB`` (mean-reverting; ``k_ou = ou_reversion_per_s``).
+  ``dW = -k_ou W dt + dB`` (mean-reverting; ``k_ou = ou_reversion_per_s``). The paper says its
+  noise follows [15]; [15]'s published observer adds Wiener increments to an observed speed
+  that relaxes toward the true speed at 0.5/s, so its error is this process at ``k_ou`` =
+  0.5/s, not a bias that grows as ``sqrt(t)``. ``scenarios/paper.toml`` uses it; the default
+  stays the process as printed in eq. (2) (SPEC section 3).
 - **Streams and draw order.** At construction the observer draws exactly four ``uint32``
   words from the given generator (``rng.integers(0, 2**32, size=4, dtype=uint32)``) and
   seeds a :class:`numpy.random.SeedSequence` with them; its two spawned children seed two
