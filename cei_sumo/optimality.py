@@ -99,9 +99,16 @@ def production_params(solver: str) -> dict:
 
 
 def describe(roles: dict) -> list[str]:
-    """One line per role naming the planner parameters of :func:`production_params`."""
-    return [f"planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
-                                     or "the default (IPOPT)") for role, params in roles.items()]
+    """One line per role naming the planner parameters of :func:`production_params`, and the other
+    tables the role overrides (the paper scenario's drivers also set their observation noise)."""
+    lines = []
+    for role, params in roles.items():
+        line = f"planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
+                                        or "the default (IPOPT)")
+        others = [f"{table}: " + ", ".join(f"{k} {v}" for k, v in values.items())
+                  for table, values in params.items() if table != "planner" and isinstance(values, dict)]
+        lines.append("; ".join([line] + others))
+    return lines
 
 
 def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:

@@ -17,6 +17,7 @@ production run under the same load, so ``--seeds 10`` (90 pairs) takes about an 
 from __future__ import annotations
 
 import argparse
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
@@ -81,8 +82,9 @@ def main(args: argparse.Namespace) -> int:
           f"drivers and with the reference planner, {args.workers} worker{'s' if args.workers != 1 else ''}")
     results: dict[str, dict[str, dict]] = {}
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for run_id, which, outcome in pool.map(_run, jobs):
+        for done, (run_id, which, outcome) in enumerate(pool.map(_run, jobs), start=1):
             results.setdefault(run_id, {})[which] = outcome
+            print(f"  {done}/{len(jobs)} runs done ({run_id}, {which})", file=sys.stderr, flush=True)
     same = 0
     print("| run | production: first, headway m | reference: first, headway m | same | wall s: production / reference |")
     print("| --- | --- | --- | --- | --- |")
