@@ -10,8 +10,8 @@ outcome* when the same vehicle goes first and the headways at the crossing are w
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-Measured on 27 runs (2 shared cores): a reference run took 4-156 s, about as long as a
-production run under the same load, so ``--seeds 10`` (90 pairs) takes about an hour.
+Measured with round six's drivers on 2 idle cores: ``--seeds 10`` (90 pairs) took 22 minutes; a
+production run took 1.1-18.6 s, a reference run 1.4-88.2 s. Result: the same outcome in 45 of 90.
 """
 
 from __future__ import annotations
