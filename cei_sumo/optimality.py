@@ -101,13 +101,15 @@ def production_params(solver: str) -> dict:
 def describe(roles: dict) -> list[str]:
     """One line per role naming the planner parameters of :func:`production_params`, and the other
     tables the role overrides (the paper scenario's drivers also set their observation noise)."""
+    def fields(values: dict) -> str:
+        return ", ".join(f"{k} {v}" for k, v in values.items())
+
     lines = []
     for role, params in roles.items():
-        line = f"planner ({role}): " + (", ".join(f"{k} {v}" for k, v in params.get("planner", {}).items())
-                                        or "the default (IPOPT)")
-        others = [f"{table}: " + ", ".join(f"{k} {v}" for k, v in values.items())
-                  for table, values in params.items() if table != "planner" and isinstance(values, dict)]
-        lines.append("; ".join([line] + others))
+        parts = [f"planner ({role}): " + (fields(params.get("planner", {})) or "the default (IPOPT)")]
+        parts += [f"{table}: {fields(values)}" for table, values in params.items()
+                  if table != "planner" and isinstance(values, dict)]
+        lines.append("; ".join(parts))
     return lines
 
 

@@ -10,7 +10,7 @@ outcome* when the same vehicle goes first and the headways at the crossing are w
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-Measured with round six's drivers on 2 idle cores: ``--seeds 10`` (90 pairs) took 22 minutes; a
+Measured with the paper scenario's drivers (noise ``ou``) on 2 idle cores: ``--seeds 10`` (90 pairs) took 22 minutes; a
 production run took 1.1-18.6 s, a reference run 1.4-88.2 s. Result: the same outcome in 45 of 90.
 """
 

@@ -142,11 +142,12 @@ def test_ou_bias_stays_bounded_where_the_wiener_bias_grows():
     spread ``alpha_v / sqrt(2 k)`` (0.3 m/s at k = 0.5/s), where the Wiener bias has spread
     ``alpha_v sqrt(t)`` (1.34 m/s)."""
     n_seeds, n_steps = 300, 1001  # 20 s at 50 Hz
-    ou = CommunicationParams(noise="ou", ou_reversion_per_s=0.5)
+    k, t = 0.5, 20.0
+    ou = CommunicationParams(noise="ou", ou_reversion_per_s=k)
     wo, _ = _wiener_paths(n_seeds, n_steps, ou)
     ww, _ = _wiener_paths(n_seeds, n_steps, CommunicationParams())
     sd_ou = ou.alpha_v * wo[:, -1].std()
     sd_wiener = ou.alpha_v * ww[:, -1].std()
-    stationary = ou.alpha_v / math.sqrt(2 * 0.5) * math.sqrt(1 - math.exp(-2 * 0.5 * 20.0))
+    stationary = ou.alpha_v / math.sqrt(2 * k) * math.sqrt(1 - math.exp(-2 * k * t))
     assert sd_ou == pytest.approx(stationary, rel=0.15)
-    assert sd_wiener == pytest.approx(ou.alpha_v * math.sqrt(20.0), rel=0.15)
+    assert sd_wiener == pytest.approx(ou.alpha_v * math.sqrt(t), rel=0.15)
