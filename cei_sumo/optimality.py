@@ -26,6 +26,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .params import SOLVER_DEFAULTS
+
 REASONS = ("first", "risk", "retry", "plan_end")
 
 REFERENCE_MAX_ITER = 3000
@@ -38,7 +40,8 @@ REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "g
 def ipopt(params):
     """The same driver parameters with the IPOPT solver (the references' NLP), unscaled (IPOPT
     scales the problem itself)."""
-    return replace(params, planner=replace(params.planner, solver="ipopt", objective_scale=1.0))
+    return replace(params, planner=replace(params.planner, solver="ipopt", objective_scale=1.0,
+                                           mu_init=SOLVER_DEFAULTS["ipopt"]["mu_init"]))
 
 
 def same_tol_ipopt(params) -> dict:

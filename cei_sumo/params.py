@@ -41,7 +41,7 @@ LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
     "PlannerParams": {"horizon_s": POSITIVE, "block_s": POSITIVE, "constraint_fraction": FRACTION,
                       "retry_fraction": FRACTION, "max_iter": (1, math.inf, False),
                       "first_max_iter": (1, math.inf, False), "retry_max_iter": (1, math.inf, False),
-                      "tol": POSITIVE, "objective_scale": POSITIVE, "unconverged_plan_s": POSITIVE,
+                      "tol": POSITIVE, "objective_scale": POSITIVE, "mu_init": POSITIVE, "unconverged_plan_s": POSITIVE,
                       "retry_delay_s": NON_NEGATIVE},
     "DriverParams": {"rho": FRACTION, "desired_speed_mps": POSITIVE},
 }
@@ -192,9 +192,19 @@ class CostWeights(_Checked):
     longitudinal inputs are free (0, the paper's cost)."""
 
 
+MU_INIT_FATROP = 1.0e-3
+"""fatrop's initial barrier parameter in the planner (fatrop's own default is 0.1). Every solve
+starts from a primal guess that is already a plan (the continued plan, a pure-pursuit roll-out);
+from 0.1 fatrop declared some of them locally infeasible after ~20 iterations where IPOPT
+converged (round six). With 1e-3 and ``tol`` 1e-10, replaying 187 recorded replans of the paper
+scenario's drivers (seeds 0-2): 170 accepted instead of 156 (the tight IPOPT reference: 158),
+every cost gap to the reference at most 2e-2 instead of up to 3.4, for about 15 % more solve
+time (analysis/paper_notes.md, round seven)."""
+
+
 SOLVER_DEFAULTS = {
     "ipopt": {"first_max_iter": 100, "max_iter": 30, "retry_max_iter": 4, "tol": 1.0e-4, "unconverged_fallback": True,
-              "objective_scale": 1.0, "early_stop": True},
+              "objective_scale": 1.0, "early_stop": True, "mu_init": 0.1},
     # replaying 39 recorded replans, converged fatrop solves took 7-155 iterations (first plans
     # 63-155, plan-end 7-21), so IPOPT's caps are too small; at tol 1e-4 a through driver's plan
     # cost 4.7e-6 where the tight IPOPT reference (tol 1e-8) found 7e-11, 3e-2 off on plan-end
@@ -207,8 +217,10 @@ SOLVER_DEFAULTS = {
     # its 0.95 rho retries from the emergency roll-out (which need 128-206 iterations) never
     # converged: 4126 emergency plans in 13 merging drivers, 5 never merged. At 200/300: 404
     # emergency plans, every driver merged
-    "fatrop": {"first_max_iter": 300, "max_iter": 200, "retry_max_iter": 300, "tol": 1.0e-8,
-               "unconverged_fallback": False, "objective_scale": 1.0e-2, "early_stop": False},
+    # round seven: tol 1e-8 -> 1e-10 with mu_init 1e-3 (MU_INIT_FATROP): the through drivers'
+    # cruising plans (costs ~1e-6) then reach the reference's cost instead of stopping 3x above it
+    "fatrop": {"first_max_iter": 300, "max_iter": 200, "retry_max_iter": 300, "tol": 1.0e-10,
+               "unconverged_fallback": False, "objective_scale": 1.0e-2, "early_stop": False, "mu_init": MU_INIT_FATROP},
 }
 """Per ``planner.solver``: the iteration caps, the tolerance and the unconverged fallback that apply
 when a scenario does not set them (the early-stopped IPOPT planner's, and fatrop's for converged
@@ -253,6 +265,12 @@ class PlannerParams(_Checked):
     eq. (1)'s gradient at a pure-pursuit guess reaches 1e6 (the steering-jerk term): unscaled,
     fatrop reported local infeasibility from guesses where the reference IPOPT converged in
     27 iterations. fatrop's 1e-2 (analysis/paper_notes.md)."""
+    mu_init: float = None  # type: ignore[assignment]
+    """Initial barrier parameter of a solve (unset: the solver's, :data:`SOLVER_DEFAULTS`): fatrop's
+    :data:`MU_INIT_FATROP`. IPOPT's 0.1 is IPOPT's own default, passed on, but the planner's
+    adaptive barrier update (``mu_strategy`` adaptive) does not use it. Like ``objective_scale``
+    it changes no optimum, only the solver's path: which local optimum a guess reaches, and
+    whether fatrop declares a guess infeasible."""
     weights: CostWeights = field(default_factory=CostWeights)
     multi_start: bool = True
     """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses

@@ -119,15 +119,16 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
     """``bench closed-loop``: the reference planner keeps the scenario's caps and pick rule and
     swaps the solver for the optimality reference; the same outcome is the same vehicle first with
     headways within 1 m."""
-    from cei_sumo.params import DriverParams, override
+    from cei_sumo.params import SOLVER_DEFAULTS, DriverParams, override
     from cei_sumo.solver_independence import reference_planner, same_outcome
 
     paper = optimality.production_params("paper")["merge"]["planner"]
     ref = reference_planner(paper)
     assert ref["solver"] == "ipopt" and ref["tol"] == optimality.REFERENCE_IPOPT["tol"]
     assert ref["early_stop"] is False and ref["unconverged_fallback"] is False and ref["objective_scale"] == 1.0
+    assert ref["mu_init"] == SOLVER_DEFAULTS["ipopt"]["mu_init"] != paper["mu_init"]  # IPOPT's own barrier start
     assert all(ref[k] == paper[k] for k in paper if k not in ("solver", "tol", "objective_scale", "early_stop",
-                                                              "unconverged_fallback"))
+                                                              "unconverged_fallback", "mu_init"))
     planner = override(DriverParams(is_merging=True), {"planner": ref}).planner
     assert planner.solver == "ipopt" and planner.early_stop is False and planner.max_iter == paper["max_iter"]
 

@@ -24,7 +24,7 @@ from cei_sumo.model.driver import CEIDriver
 from cei_sumo.model.planner import Planner
 from cei_sumo.model.stage_planner import StagePlanner
 from cei_sumo.optimality import REFERENCE_IPOPT
-from cei_sumo.params import PlannerParams, override
+from cei_sumo.params import MU_INIT_FATROP, PlannerParams, override
 
 from test_planner import LW, MERGE, N, PURSUIT, VD, VEH, paper_merge_problem
 
@@ -119,6 +119,32 @@ def test_the_objective_scale_changes_no_optimum_and_the_cost_is_reported_unscale
     f_plan = float(reference._cold.get_function("nlp_f")(reference.pack(sol.states, sol.inputs), p)[0])
     assert sol.cost == pytest.approx(f_plan, rel=1e-6)
     assert sol.cost == pytest.approx(ref.cost, rel=1e-4), (sol.cost, ref.cost)
+
+
+def test_the_initial_barrier_changes_the_path_not_the_optimum(reference):
+    """``planner.mu_init`` reaches fatrop: from the same guess it takes another number of iterations
+    to the same optimum (here gap 40 m / dv 40 km/h, a first plan)."""
+    p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=40.0, gap_m=40.0)
+    states, inputs = reference.unpack(w_ipopt, own)
+    ref = reference.solve(p, own, w_ipopt, max_iter=3000)
+    assert ref.status == "Solve_Succeeded"
+    base = replace(FATROP.planner, objective_scale=1e-2, tol=1e-8)
+    sols = {}
+    for mu in (0.1, MU_INIT_FATROP):
+        planner = StagePlanner(replace(FATROP, planner=replace(base, mu_init=mu)))
+        sols[mu] = planner.solve(p, own, planner.pack(states, inputs), max_iter=300)
+        assert sols[mu].status == "Solve_Succeeded", (mu, sols[mu].status)
+        assert sols[mu].cost == pytest.approx(ref.cost, rel=1e-4), (mu, sols[mu].cost, ref.cost)
+    assert sols[0.1].iterations != sols[MU_INIT_FATROP].iterations
+
+
+def test_the_initial_barrier_is_the_solvers_unless_set():
+    assert PlannerParams().mu_init == 0.1  # IPOPT's own default: the default planner is unchanged
+    assert PlannerParams(solver="fatrop").mu_init == MU_INIT_FATROP
+    assert PlannerParams().with_solver("fatrop").mu_init == MU_INIT_FATROP
+    assert PlannerParams(solver="fatrop", mu_init=1e-2).with_solver("ipopt").mu_init == 1e-2  # set: kept
+    with pytest.raises(ValueError, match=r"^merge.cei.planner.mu_init: expected a number > 0, got 0.0"):
+        override(MERGE, {"planner": {"mu_init": 0.0}}, "merge.cei")
 
 
 def test_shared_builds_the_solver_the_parameters_name_and_a_driver_plans_with_it(stage):

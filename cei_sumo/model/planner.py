@@ -262,7 +262,8 @@ class Planner:
         pp = self.params.planner
         self._cap = IterationCap(self.n_w, self._g_sym.numel(), self._p_sym.numel())
         # IPOPT's own cap is the largest of the per-solve caps; IterationCap sets each solve's.
-        common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol)
+        common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol,
+                      mu_init=pp.mu_init)
         if not pp.early_stop:
             common["acceptable_iter"] = 0  # converged to tol only (IPOPT's acceptable level is off at 0)
         common.update(self._ipopt_options)

@@ -113,7 +113,8 @@ class StagePlanner(Planner):
     def _solver_for(self, cap: int) -> ca.Function:
         solver = self._solvers.get(cap)
         if solver is None:
-            fatrop = {"print_level": 0, "tol": self.params.planner.tol, "max_iter": int(cap)}
+            pp = self.params.planner
+            fatrop = {"print_level": 0, "tol": pp.tol, "max_iter": int(cap), "mu_init": pp.mu_init}
             fatrop.update(self._ipopt_options)
             opts = {"structure_detection": "auto", "equality": self._equality, "print_time": False,
                     "error_on_fail": False, "fatrop": fatrop}
