@@ -198,7 +198,7 @@ starts from a primal guess that is already a plan (the continued plan, a pure-pu
 from 0.1 fatrop declared some of them locally infeasible after ~20 iterations where IPOPT
 converged (round six). With 1e-3 and ``tol`` 1e-10, replaying 187 recorded replans of the paper
 scenario's drivers (seeds 0-2): 170 accepted instead of 156 (the tight IPOPT reference: 158),
-every cost gap to the reference at most 2e-2 instead of up to 3.4, for about 15 % more solve
+every cost gap to the reference at most 2e-2 instead of up to 2.3, for about 13 % more solve
 time (analysis/paper_notes.md, round seven)."""
 
 
