@@ -360,7 +360,7 @@ def test_the_readme_example_is_a_valid_scenario(tmp_path):
 
 
 def test_parameter_classes_reject_values_outside_their_limits_when_built():
-    from cei_sumo.params import DriverParams, PlannerParams, VehicleParams
+    from cei_sumo.params import SOLVER_DEFAULTS, DriverParams, PlannerParams, VehicleParams
     with pytest.raises(ValueError, match=r"PlannerParams.tol: expected a number > 0, got -1"):
         PlannerParams(tol=-1.0)
     with pytest.raises(ValueError, match=r"VehicleParams.max_steer_rad: expected a number in \(0, 1.5708\]"):
@@ -368,4 +368,4 @@ def test_parameter_classes_reject_values_outside_their_limits_when_built():
     with pytest.raises(ValueError, match=r"DriverParams.rho"):
         DriverParams(rho=0.0)
     # the solver's defaults fill unset fields before the check
-    assert PlannerParams(solver="fatrop").tol == 1e-8
+    assert PlannerParams(solver="fatrop").tol == SOLVER_DEFAULTS["fatrop"]["tol"] == 1e-10
