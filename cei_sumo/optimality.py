@@ -37,11 +37,14 @@ REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "g
 """The tightly converged reference: IPOPT defaults but for the tolerance and no early stop."""
 
 
+IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"]}
+"""The planner fields that make a production planner the references' IPOPT: eq. (1) unscaled (IPOPT
+scales the problem itself) and IPOPT's own barrier start (a production ``mu_init`` is fatrop's)."""
+
+
 def ipopt(params):
-    """The same driver parameters with the IPOPT solver (the references' NLP), unscaled (IPOPT
-    scales the problem itself)."""
-    return replace(params, planner=replace(params.planner, solver="ipopt", objective_scale=1.0,
-                                           mu_init=SOLVER_DEFAULTS["ipopt"]["mu_init"]))
+    """The same driver parameters with the IPOPT solver (the references' NLP, :data:`IPOPT_NLP`)."""
+    return replace(params, planner=replace(params.planner, **IPOPT_NLP))
 
 
 def same_tol_ipopt(params) -> dict:

@@ -218,7 +218,8 @@ SOLVER_DEFAULTS = {
     # converged: 4126 emergency plans in 13 merging drivers, 5 never merged. At 200/300: 404
     # emergency plans, every driver merged
     # round seven: tol 1e-8 -> 1e-10 with mu_init 1e-3 (MU_INIT_FATROP): the through drivers'
-    # cruising plans (costs ~1e-6) then reach the reference's cost instead of stopping 3x above it
+    # cruising plans (costs ~1e-6) then end within ~2e-9 of the reference's cost instead of up to
+    # 3.4e-6 above it (3.4 relative on the optimality metric's 1e-6 floor)
     "fatrop": {"first_max_iter": 300, "max_iter": 200, "retry_max_iter": 300, "tol": 1.0e-10,
                "unconverged_fallback": False, "objective_scale": 1.0e-2, "early_stop": False, "mu_init": MU_INIT_FATROP},
 }

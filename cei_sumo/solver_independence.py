@@ -30,11 +30,9 @@ OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "wall_ti
 
 def reference_planner(planner: dict) -> dict:
     """A scenario's planner table with the optimality benchmark's reference solver (module docstring)."""
-    from .optimality import REFERENCE_IPOPT
-    from .params import SOLVER_DEFAULTS
+    from .optimality import IPOPT_NLP, REFERENCE_IPOPT
 
-    return dict(planner, solver="ipopt", tol=REFERENCE_IPOPT["tol"], early_stop=False, objective_scale=1.0,
-                unconverged_fallback=False, mu_init=SOLVER_DEFAULTS["ipopt"]["mu_init"])
+    return dict(planner, **IPOPT_NLP, tol=REFERENCE_IPOPT["tol"], early_stop=False, unconverged_fallback=False)
 
 
 def same_outcome(a: dict, b: dict) -> bool:
