@@ -14,6 +14,10 @@ own acceptance and pick rule (:meth:`.model.driver.CEIDriver.pick`), by three so
 The cost gap of a replan that production and reference both accept is
 ``(J_production - J_reference) / max(|J_reference|, 1e-6)``: a production plan may be better
 than the reference (another local optimum), never more than 1e-3 worse.
+
+G mixes two things: the solvers' optima and the pick among them. The line before the summary
+(:func:`same_guess_line`) separates them: guess by guess, of the initial guesses both solvers
+converged from, how often they reached the same optimum, and whose was lower when they did not.
 """
 
 from __future__ import annotations
@@ -62,6 +66,13 @@ class Resolved:
     solve_s: float
     """Sum of the solve times of the guesses tried (as the driver tries them)."""
     iterations: int
+    tried: tuple = ()
+    """Each initial guess solved, in the order tried: ``(label, converged, cost)``."""
+
+
+SAME_GUESS_TOL = 1e-3
+"""Two converged solves from the same initial guess reach the same optimum when their costs are
+within this relative gap (:func:`relative_gap`), the bound that G is held to."""
 
 
 def record(conditions, seeds, max_time_s: float | None = None, role_params: dict | None = None) -> list[dict]:
@@ -134,10 +145,11 @@ def resolve(rec: dict, driver, planner, cap: int | None = None) -> Resolved:
         if driver.stop_after(label, verdict, rec["reason"]):
             break
     best = driver.pick(tried)
+    per_guess = tuple((label, verdict[0], sol.cost) for label, sol, verdict in tried)
     if best is None:
-        return Resolved(False, "", math.nan, solve_s, iterations)
+        return Resolved(False, "", math.nan, solve_s, iterations, per_guess)
     label, sol, _, _ = best
-    return Resolved(True, label, sol.cost, solve_s, iterations)
+    return Resolved(True, label, sol.cost, solve_s, iterations, per_guess)
 
 
 def relative_gap(j_prod: float, j_ref: float) -> float:
@@ -203,11 +215,42 @@ def report(records, results, out=print) -> int:
         rec = records[i]
         out(f"  worse than the reference by {gap:.2e}: {rec['run']} {rec['role']} replan {rec['index']} "
             f"({rec['reason']}): production {prod[i].label} {prod[i].cost:.4f}, reference {ref[i].label} {ref[i].cost:.4f}")
+    out(same_guess_line(prod, ref))
     out(f"accepted: production {sum(r.accepted for r in prod)}, reference {sum(r.accepted for r in ref)}, "
         f"same tol {sum(r.accepted for r in same)} of {n}")
     out(f"optimality: {n} replans; max relative cost gap {g:.2e}; median solve {p_ms:.1f} ms vs {s_ms:.1f} ms: "
         f"speed-up {s_ms / max(p_ms, 1e-9):.1f}x")
     return 0
+
+
+def same_guess(prod: list[Resolved], ref: list[Resolved]) -> dict:
+    """The solvers compared guess by guess, apart from the pick rule: of the initial guesses that
+    production and reference both solved to convergence in the same replan, how many optima are
+    the same (:data:`SAME_GUESS_TOL`), the production's lower, or the production's higher
+    (``higher_floor``: of those, the ones whose reference cost is below 1e-4, the cruising plans
+    whose gap is measured against the 1e-6 floor)."""
+    counts = dict(solved=0, same=0, lower=0, higher=0, higher_floor=0)
+    for p, r in zip(prod, ref):
+        ref_costs = {label: cost for label, converged, cost in r.tried if converged}
+        for label, converged, cost in p.tried:
+            if not converged or label not in ref_costs:
+                continue
+            counts["solved"] += 1
+            gap = relative_gap(cost, ref_costs[label])
+            if abs(gap) <= SAME_GUESS_TOL:
+                counts["same"] += 1
+            elif gap < 0:
+                counts["lower"] += 1
+            else:
+                counts["higher"] += 1
+                counts["higher_floor"] += abs(ref_costs[label]) < 1e-4
+    return counts
+
+
+def same_guess_line(prod: list[Resolved], ref: list[Resolved]) -> str:
+    c = same_guess(prod, ref)
+    return (f"same guess, both converged: {c['solved']} solves; the same optimum in {c['same']}, production's lower in "
+            f"{c['lower']}, higher in {c['higher']} ({c['higher_floor']} of them with a reference cost below 1e-4)")
 
 
 def select(records: list[dict], n_min: int, rng_seed: int = 0, per_reason: int = 0) -> list[dict]:

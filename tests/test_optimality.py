@@ -71,6 +71,23 @@ def test_report_line_and_gap(recorded):
     assert any("worse than the reference by 1.00e-02" in line for line in lines)
 
 
+def test_same_guess_compares_the_optima_of_each_guess_apart_from_the_pick():
+    """The per-guess line: only guesses both solvers converged from in the same replan count; a
+    gap within 1e-3 is the same optimum, and a higher cost is split off when the reference's
+    cost is on the cruising floor (below 1e-4)."""
+    prod = [optimality.Resolved(True, "ahead", 100.0, 0.0, 0, (("continued", True, 100.05), ("ahead", True, 100.0))),
+            optimality.Resolved(True, "behind", 300.0, 0.0, 0, (("ahead", False, 9e5), ("behind", True, 300.0))),
+            optimality.Resolved(True, "ahead", 3e-9, 0.0, 0, (("ahead", True, 3e-9), ("follow", True, 2.0)))]
+    ref = [optimality.Resolved(True, "ahead", 100.0, 0.0, 0, (("continued", True, 100.0), ("ahead", True, 100.0))),
+           optimality.Resolved(True, "ahead", 250.0, 0.0, 0, (("ahead", True, 250.0), ("behind", True, 600.0))),
+           optimality.Resolved(True, "ahead", 1e-9, 0.0, 0, (("ahead", True, 1e-9), ("follow", False, 1.0)))]
+    counts = optimality.same_guess(prod, ref)
+    assert counts == dict(solved=4, same=2, lower=1, higher=1, higher_floor=1)
+    assert optimality.same_guess_line(prod, ref) == (
+        "same guess, both converged: 4 solves; the same optimum in 2, production's lower in 1, higher in 1 "
+        "(1 of them with a reference cost below 1e-4)")
+
+
 def test_a_solver_with_another_layout_resolves_the_same_guesses(recorded):
     """``bench optimality --solver fatrop``: recorded IPOPT-layout guesses are re-packed for the
     stage-form planner as the same plans (states and per-step inputs), then solved by fatrop."""
