@@ -38,12 +38,30 @@ REFERENCE_MAX_ITER = 3000
 """Iteration cap of the reference solves (high: a reference solve is not cut short)."""
 REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based",
                    "max_iter": REFERENCE_MAX_ITER}
-"""The tightly converged reference: IPOPT defaults but for the tolerance and no early stop."""
+"""The tightly converged reference: IPOPT defaults but for the tolerance (at most 1e-8, and never
+looser than the production solver's: :func:`reference_tol`) and no early stop; with
+:data:`IPOPT_NLP`, IPOPT's own barrier."""
 
 
-IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"]}
+def reference_tol(production_tol: float) -> float:
+    """The reference's tolerance: 1e-8, or the production solver's own when that is tighter (the
+    paper scenario's fatrop converges to 1e-10; at 1e-8 IPOPT's optimum of a merging first plan
+    lay up to 8e-4 above the one it reaches at 1e-10, round eight)."""
+    return min(REFERENCE_IPOPT["tol"], production_tol)
+
+
+def reference_ipopt(params) -> dict:
+    """The IPOPT options of the reference for a production planner's ``params``."""
+    return dict(REFERENCE_IPOPT, tol=reference_tol(params.planner.tol))
+
+
+IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"],
+             "mu_strategy": "monotone"}
 """The planner fields that make a production planner the references' IPOPT: eq. (1) unscaled (IPOPT
-scales the problem itself) and IPOPT's own barrier start (a production ``mu_init`` is fatrop's)."""
+scales the problem itself), and IPOPT's own barrier: its start (a production ``mu_init`` is
+fatrop's) and its default monotone update (the default planner's is adaptive; round eight: from
+the merging drivers' first-plan guesses the adaptive update converged in 17 of 36 solves, the
+monotone one in 31, ``planner.mu_strategy``)."""
 
 
 def ipopt(params):
@@ -52,8 +70,8 @@ def ipopt(params):
 
 
 def same_tol_ipopt(params) -> dict:
-    """IPOPT at the production planner's tolerance, without the acceptable-level stop."""
-    return {"tol": params.planner.tol, "acceptable_iter": 0, "max_iter": REFERENCE_MAX_ITER}
+    """IPOPT at the production planner's tolerance, otherwise the reference (no acceptable-level stop)."""
+    return dict(REFERENCE_IPOPT, tol=params.planner.tol)
 
 
 @dataclass
@@ -174,14 +192,21 @@ def run_benchmark(records: list[dict], out=print) -> int:
             by_role[key] = {
                 "driver": driver,
                 "production": driver.planner,
-                "reference": Planner(ipopt(params), ipopt_options=REFERENCE_IPOPT),
-                "same tol": Planner(ipopt(params), ipopt_options=same_tol_ipopt(params)),
+                "reference": Planner(ipopt(params), ipopt_options=reference_ipopt(params)),
             }
+            # IPOPT at the production tolerance is the reference itself when the production solver
+            # converges to 1e-8 or tighter: then solved once
+            same = same_tol_ipopt(params)
+            by_role[key]["same tol"] = (by_role[key]["reference"] if same == reference_ipopt(params)
+                                        else Planner(ipopt(params), ipopt_options=same))
         solvers = by_role[key]
         d = solvers["driver"]
         for name in results:
             cap = None if name == "production" else REFERENCE_MAX_ITER
-            results[name].append(resolve(rec, d, solvers[name], cap))
+            if name == "same tol" and solvers[name] is solvers["reference"]:
+                results[name].append(results["reference"][-1])
+            else:
+                results[name].append(resolve(rec, d, solvers[name], cap))
     return report(records, results, out)
 
 

@@ -268,10 +268,18 @@ class PlannerParams(_Checked):
     27 iterations. fatrop's 1e-2 (analysis/paper_notes.md)."""
     mu_init: float = None  # type: ignore[assignment]
     """Initial barrier parameter of a solve (unset: the solver's, :data:`SOLVER_DEFAULTS`): fatrop's
-    :data:`MU_INIT_FATROP`. IPOPT's 0.1 is IPOPT's own default, passed on, but the planner's
-    adaptive barrier update (``mu_strategy`` adaptive) does not use it. Like ``objective_scale``
+    :data:`MU_INIT_FATROP`. IPOPT's 0.1 is IPOPT's own default, passed on; the default planner's
+    adaptive barrier update (``mu_strategy`` adaptive) does not use it, the monotone one does. Like ``objective_scale``
     it changes no optimum, only the solver's path: which local optimum a guess reaches, and
     whether fatrop declares a guess infeasible."""
+    mu_strategy: Literal["adaptive", "monotone"] = "adaptive"
+    """IPOPT's barrier update (IPOPT only; fatrop's is monotone). ``adaptive``: the default,
+    early-stopped planner's (its committed results were made with it). ``monotone`` is IPOPT's own
+    default, which the optimality benchmark's references and ``bench closed-loop``'s reference
+    drivers use: replaying the merging drivers' first plans (9 conditions, seeds 0-1, 36 guesses),
+    IPOPT at ``tol`` 1e-8 converged from 31 with ``monotone`` and from 17 with ``adaptive``
+    (fatrop as shipped: 27), in 5311 instead of 12245 iterations (analysis/paper_notes.md,
+    round eight)."""
     weights: CostWeights = field(default_factory=CostWeights)
     multi_start: bool = True
     """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses

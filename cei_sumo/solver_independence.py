@@ -30,9 +30,11 @@ OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "wall_ti
 
 def reference_planner(planner: dict) -> dict:
     """A scenario's planner table with the optimality benchmark's reference solver (module docstring)."""
-    from .optimality import IPOPT_NLP, REFERENCE_IPOPT
+    from .optimality import IPOPT_NLP, reference_tol
+    from .params import SOLVER_DEFAULTS
 
-    return dict(planner, **IPOPT_NLP, tol=REFERENCE_IPOPT["tol"], early_stop=False, unconverged_fallback=False)
+    tol = planner.get("tol", SOLVER_DEFAULTS[planner.get("solver", "ipopt")]["tol"])
+    return dict(planner, **IPOPT_NLP, tol=reference_tol(tol), early_stop=False, unconverged_fallback=False)
 
 
 def same_outcome(a: dict, b: dict) -> bool:

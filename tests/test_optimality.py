@@ -132,6 +132,21 @@ def test_the_default_production_planner_is_the_paper_scenarios_drivers():
     assert optimality.production_params("ipopt") == {"merge": {}, "through": {}}
 
 
+def test_the_references_are_ipopt_at_its_own_barrier_and_never_looser_than_production():
+    """The benchmark's reference: IPOPT's monotone barrier update and its barrier start, at 1e-8 or at
+    the production tolerance when that is tighter; IPOPT at the production tolerance is then the
+    reference itself (solved once)."""
+    from cei_sumo.params import DriverParams, override
+
+    paper = override(DriverParams(), optimality.production_params("paper")["merge"])
+    ref = optimality.ipopt(paper).planner
+    assert (ref.solver, ref.mu_strategy, ref.objective_scale) == ("ipopt", "monotone", 1.0)
+    assert optimality.reference_ipopt(paper)["tol"] == paper.planner.tol == 1e-10
+    assert optimality.same_tol_ipopt(paper) == optimality.reference_ipopt(paper)
+    default = DriverParams()  # the early-stopped IPOPT planner at 1e-4
+    assert optimality.reference_ipopt(default)["tol"] == 1e-8 and optimality.same_tol_ipopt(default)["tol"] == 1e-4
+
+
 def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
     """``bench closed-loop``: the reference planner keeps the scenario's caps and pick rule and
     swaps the solver for the optimality reference; the same outcome is the same vehicle first with
@@ -141,11 +156,14 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
 
     paper = optimality.production_params("paper")["merge"]["planner"]
     ref = reference_planner(paper)
-    assert ref["solver"] == "ipopt" and ref["tol"] == optimality.REFERENCE_IPOPT["tol"]
+    # never looser than the production solver: the paper's fatrop converges to 1e-10, tighter than 1e-8
+    assert ref["solver"] == "ipopt" and ref["tol"] == paper["tol"] == 1e-10 < optimality.REFERENCE_IPOPT["tol"]
+    assert reference_planner({"solver": "ipopt"})["tol"] == optimality.REFERENCE_IPOPT["tol"]  # IPOPT's 1e-4: 1e-8
     assert ref["early_stop"] is False and ref["unconverged_fallback"] is False and ref["objective_scale"] == 1.0
     assert ref["mu_init"] == SOLVER_DEFAULTS["ipopt"]["mu_init"] != paper["mu_init"]  # IPOPT's own barrier start
+    assert ref["mu_strategy"] == "monotone" != DriverParams().planner.mu_strategy  # and its own barrier update
     assert all(ref[k] == paper[k] for k in paper if k not in ("solver", "tol", "objective_scale", "early_stop",
-                                                              "unconverged_fallback", "mu_init"))
+                                                              "unconverged_fallback", "mu_init", "mu_strategy"))
     planner = override(DriverParams(is_merging=True), {"planner": ref}).planner
     assert planner.solver == "ipopt" and planner.early_stop is False and planner.max_iter == paper["max_iter"]
 

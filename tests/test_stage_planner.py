@@ -138,6 +138,23 @@ def test_the_initial_barrier_changes_the_path_not_the_optimum(reference):
     assert sols[0.1].iterations != sols[MU_INIT_FATROP].iterations
 
 
+def test_ipopts_barrier_update_is_a_planner_parameter(reference):
+    """``planner.mu_strategy`` reaches IPOPT: from the same first-plan guess (gap 40 m / dv 40 km/h)
+    the monotone update, IPOPT's own default and the references', takes another path than the
+    adaptive one of the default planner, to the same optimum; another value is refused."""
+    p, own, w = paper_merge_problem(reference, MERGE, dv_kmh=40.0, gap_m=40.0)
+    adaptive = reference.solve(p, own, w, max_iter=3000)
+    monotone = Planner(replace(MERGE, planner=replace(MERGE.planner, mu_strategy="monotone")),
+                       ipopt_options=REFERENCE_IPOPT).solve(p, own, w, max_iter=3000)
+    assert adaptive.status == monotone.status == "Solve_Succeeded"
+    assert adaptive.iterations != monotone.iterations
+    assert monotone.cost == pytest.approx(adaptive.cost, rel=1e-4)
+    assert PlannerParams().mu_strategy == "adaptive"
+    with pytest.raises(ValueError, match=r"^merge.cei.planner.mu_strategy: expected one of 'adaptive', 'monotone', "
+                                         r"got 'probing'$"):
+        override(MERGE, {"planner": {"mu_strategy": "probing"}}, "merge.cei")
+
+
 def test_the_initial_barrier_is_the_solvers_unless_set():
     assert PlannerParams().mu_init == 0.1  # IPOPT's own default: the default planner is unchanged
     assert PlannerParams(solver="fatrop").mu_init == MU_INIT_FATROP

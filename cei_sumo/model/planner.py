@@ -60,7 +60,6 @@ STATE_HEADING_BOUND_RAD = 0.6
 _BASE_IPOPT = {
     "print_level": 0,
     "sb": "yes",
-    "mu_strategy": "adaptive",
     "linear_solver": "mumps",
     "hessian_approximation": "exact",
     # Stop as soon as two consecutive iterates are acceptable (feasible to 1e-4, loosely
@@ -263,7 +262,7 @@ class Planner:
         self._cap = IterationCap(self.n_w, self._g_sym.numel(), self._p_sym.numel())
         # IPOPT's own cap is the largest of the per-solve caps; IterationCap sets each solve's.
         common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol,
-                      mu_init=pp.mu_init)
+                      mu_init=pp.mu_init, mu_strategy=pp.mu_strategy)
         if not pp.early_stop:
             common["acceptable_iter"] = 0  # converged to tol only (IPOPT's acceptable level is off at 0)
         common.update(self._ipopt_options)
