@@ -6,10 +6,11 @@ Each recorded replan is then re-solved, from the same initial guesses and with t
 own acceptance and pick rule (:meth:`.model.driver.CEIDriver.pick`), by three solvers:
 
 - ``production``: the shipped planner;
-- ``reference``: IPOPT converged tightly (``tol`` 1e-8, no acceptable-level stop, default
-  scaling, a high iteration cap);
+- ``reference``: IPOPT converged tightly (``tol`` 1e-8, or the production solver's when that is
+  tighter; no acceptable-level stop, default scaling, IPOPT's own monotone barrier update, a high
+  iteration cap);
 - ``same tol``: IPOPT converged to the production solver's own tolerance (no early stop), the
-  baseline of the speed-up.
+  baseline of the speed-up; the reference itself when the production tolerance is 1e-8 or tighter.
 
 The cost gap of a replan that production and reference both accept is
 ``(J_production - J_reference) / max(|J_reference|, 1e-6)``: a production plan may be better

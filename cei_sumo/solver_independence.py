@@ -3,15 +3,18 @@
 The paper scenario's runs (``scenarios/paper.toml``, its seeds and risk thresholds) of the nine
 conditions, the first ``--seeds`` repetitions of each, are run twice: with the scenario's own
 drivers (production) and with the same drivers whose planner is the optimality benchmark's
-reference (:data:`cei_sumo.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-8, no
-acceptable-level stop, IPOPT's own gradient-based scaling, eq. 1 unscaled, no unconverged
-fallback; the caps, the guesses and the pick rule are the scenario's). A run has the *same
+reference (:data:`cei_sumo.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-8 or the
+scenario's tolerance when that is tighter, no acceptable-level stop, IPOPT's own gradient-based
+scaling and monotone barrier update, eq. 1 unscaled, no unconverged fallback; the caps, the
+guesses and the pick rule are the scenario's). A run has the *same
 outcome* when the same vehicle goes first and the headways at the crossing are within 1 m
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-Measured with the paper scenario's drivers (noise ``ou``) on 2 idle cores: ``--seeds 10`` (90 pairs) took 22 minutes; a
-production run took 1.1-18.6 s, a reference run 1.4-88.2 s. Result: the same outcome in 45 of 90.
+Measured with the paper scenario's drivers (round seven) on 2 idle cores: ``--seeds 10`` (90 pairs)
+took 15 minutes; a production run took 1.6-39.7 s, a reference run 2.2-34.9 s. Result: the same
+outcome in 74 of 90 (round six's adaptive-barrier reference at 1e-8: 45 of 90 with round six's
+drivers).
 """
 
 from __future__ import annotations
