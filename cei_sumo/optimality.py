@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .params import SOLVER_DEFAULTS
+from .params import IPOPT_NLP
 
 REASONS = ("first", "risk", "retry", "plan_end")
 
@@ -54,15 +54,6 @@ def reference_tol(production_tol: float) -> float:
 def reference_ipopt(params) -> dict:
     """The IPOPT options of the reference for a production planner's ``params``."""
     return dict(REFERENCE_IPOPT, tol=reference_tol(params.planner.tol))
-
-
-IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"],
-             "mu_strategy": "monotone"}
-"""The planner fields that make a production planner the references' IPOPT: eq. (1) unscaled (IPOPT
-scales the problem itself), and IPOPT's own barrier: its start (a production ``mu_init`` is
-fatrop's) and its default monotone update (the default planner's is adaptive; round eight: from
-the merging drivers' first-plan guesses the adaptive update converged in 17 of 36 solves, the
-monotone one in 31, ``planner.mu_strategy``)."""
 
 
 def ipopt(params):

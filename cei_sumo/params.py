@@ -227,6 +227,15 @@ SOLVER_DEFAULTS = {
 when a scenario does not set them (the early-stopped IPOPT planner's, and fatrop's for converged
 plans)."""
 
+IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"],
+             "mu_strategy": "monotone"}
+"""The planner fields that make a planner IPOPT at its own barrier: eq. (1) unscaled (IPOPT scales
+the problem itself), IPOPT's own barrier start (a fatrop planner's ``mu_init`` is fatrop's) and its
+default monotone update (the default planner's is adaptive; round eight: from the merging drivers'
+first-plan guesses the adaptive update converged in 17 of 36 solves, the monotone one in 31,
+``planner.mu_strategy``). The optimality benchmark's references and ``planner.fallback_solver``."""
+
+
 
 @dataclass(frozen=True)
 class PlannerParams(_Checked):
@@ -280,6 +289,14 @@ class PlannerParams(_Checked):
     IPOPT at ``tol`` 1e-8 converged from 31 with ``monotone`` and from 17 with ``adaptive``
     (fatrop as shipped: 27), in 5311 instead of 12245 iterations (analysis/paper_notes.md,
     round eight)."""
+    fallback_solver: Literal["none", "ipopt"] = "none"
+    """fatrop only: when a fatrop solve does not converge (an infeasibility verdict, the iteration
+    cap), re-solve the same initial guess with IPOPT at its own barrier (:data:`IPOPT_NLP`), the same
+    tolerance and the same cap, and take that solve instead (the plan is still a converged optimum
+    of eq. 1, or none). ``none``: fatrop's verdict stands. Replaying the optimality benchmark's 151
+    replans (round eight): the largest cost gap to the reference 1.8e-2 instead of 8.12, 146
+    instead of 142 accepted (the reference: 148), 80 IPOPT re-solves; not yet in
+    ``scenarios/paper.toml``."""
     weights: CostWeights = field(default_factory=CostWeights)
     multi_start: bool = True
     """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses

@@ -155,6 +155,37 @@ def test_ipopts_barrier_update_is_a_planner_parameter(reference):
         override(MERGE, {"planner": {"mu_strategy": "probing"}}, "merge.cei")
 
 
+def test_ipopt_after_fatrop_re_solves_a_guess_fatrop_does_not_converge_from(reference):
+    """``planner.fallback_solver = "ipopt"``: at the paper scenario's fatrop settings, fatrop declares
+    the ``ahead`` guess of the 30/30 first plan locally infeasible; IPOPT at its own barrier (same
+    tolerance, same cap) converges from it, and that solve is taken, its time and iterations added
+    to fatrop's. A guess fatrop converges from is fatrop's alone."""
+    from cei_sumo import optimality
+
+    paper = override(MERGE, {"planner": optimality.production_params("paper")["merge"]["planner"]})
+    p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=30.0, gap_m=30.0)
+    states, inputs = reference.unpack(w_ipopt, own)
+    alone = StagePlanner(paper)
+    hybrid = StagePlanner(replace(paper, planner=replace(paper.planner, fallback_solver="ipopt")))
+    w0 = alone.pack(states, inputs)
+    failed = alone.solve(p, own, w0, max_iter=300)
+    assert failed.status == "Infeasible_Problem_Detected", failed.status
+    sol = hybrid.solve(p, own, w0, max_iter=300)
+    assert sol.status == "Solve_Succeeded" and sol.iterations > failed.iterations
+    ipopt = hybrid.fallback()
+    assert type(ipopt) is Planner and ipopt.params.planner.mu_strategy == "monotone"
+    assert ipopt.params.planner.tol == paper.planner.tol
+    direct = ipopt.solve(p, own, ipopt.pack(states, inputs), max_iter=300)
+    assert sol.cost == direct.cost and sol.iterations == failed.iterations + direct.iterations
+    assert sol.cost < 200.0  # the ahead optimum (~129), not the infeasible iterate (~3e6)
+    p40, own40, w40 = paper_merge_problem(reference, MERGE, dv_kmh=40.0, gap_m=40.0)
+    s40 = reference.unpack(w40, own40)
+    converged = alone.solve(p40, own40, alone.pack(*s40), max_iter=300)
+    assert converged.status == "Solve_Succeeded"
+    assert hybrid.solve(p40, own40, hybrid.pack(*s40), max_iter=300).cost == converged.cost
+    assert PlannerParams().fallback_solver == "none"
+
+
 def test_the_initial_barrier_is_the_solvers_unless_set():
     assert PlannerParams().mu_init == 0.1  # IPOPT's own default: the default planner is unchanged
     assert PlannerParams(solver="fatrop").mu_init == MU_INIT_FATROP

@@ -33,11 +33,10 @@ import numpy as np
 from ..params import STEP_S, DriverParams
 from .belief import Belief, believe
 from .communication import Observer
-from .planner import Planner
+from .planner import ACCEPTED_STATUSES, Planner
 from .risk import risk_per_point
 from .vehicle import CasadiRollouts, clipped_step, pursuit_inputs
 
-ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 OFF_PLAN_TOL = 1e-6
 """Largest difference (m, rad, m/s) between the actual state and the plan's prediction for a
 continued plan to be shifted as it is (:meth:`CEIDriver._continue_plan`)."""

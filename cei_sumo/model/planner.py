@@ -54,6 +54,11 @@ SOLVERS = get_args(get_type_hints(PlannerParams)["solver"])
 N_INPUTS = 2
 """Decision inputs per block: net acceleration (m/s^2) and steering ``u_s``."""
 
+ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+"""Solver statuses of a converged solve (an optimum of eq. 1 under the risk constraints to the
+solver's tolerance); a solve stopped by its iteration cap, or failed, is not one.
+``Solved_To_Acceptable_Level`` is IPOPT's early stop (the default planner only)."""
+
 STATE_HEADING_BOUND_RAD = 0.6
 """Plan headings are kept within this of ``pi/2`` (a lane change needs < 0.15 rad)."""
 

@@ -23,13 +23,14 @@ continued plan's multipliers are ignored. Each iteration cap gets its own solver
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
-from ..params import SOLVER_DEFAULTS
+from ..params import IPOPT_NLP, SOLVER_DEFAULTS
 from .mathns import CASADI
-from .planner import Planner, PlanSolution, net_accel_mps2, pedals
+from .planner import ACCEPTED_STATUSES, Planner, PlanSolution, net_accel_mps2, pedals
 from .vehicle import rk4
 
 FATROP_FLAGS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Search_Direction_Becomes_Too_Small",
@@ -105,6 +106,7 @@ class StagePlanner(Planner):
         self._equality = equality
         self._nlp = {"x": self._w_sym, "p": self._p_sym, "f": cost, "g": self._g_sym}
         self._solvers: dict[int, ca.Function] = {}
+        self._fallback: Planner | None = None
         stride = N_STATE + N_CONTROL
         self._z_idx = np.array([k * stride + np.arange(N_STATE) for k in range(N + 1)])
         self._u_idx = np.array([k * stride + N_STATE + np.arange(N_CONTROL) for k in range(N)])
@@ -159,6 +161,7 @@ class StagePlanner(Planner):
         """One fatrop solve from the primal guess ``w0`` (``lam`` is ignored), capped at
         ``max_iter`` iterations (default ``planner.max_iter``)."""
         hist = self._steer_history(p)
+        w0_given = w0
         w0 = np.array(w0, dtype=float)
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
         first = np.r_[x0, hist]
@@ -174,4 +177,25 @@ class StagePlanner(Planner):
         stats = solver.stats()
         flag = stats.get("fatrop", {}).get("return_flag", -1)
         status = "Solve_Succeeded" if stats.get("success") else FATROP_FLAGS.get(flag, f"fatrop_flag_{flag}")
-        return self._solution(sol, stats, x0, wall, status)
+        solution = self._solution(sol, stats, x0, wall, status)
+        if status != "Solve_Succeeded" and self.params.planner.fallback_solver == "ipopt":
+            return self._ipopt_after(solution, p, x0, np.array(w0_given, dtype=float), cap)
+        return solution
+
+    def fallback(self) -> Planner:
+        """The IPOPT planner of ``planner.fallback_solver`` (built on first use, shared)."""
+        if self._fallback is None:
+            pp = self.params.planner
+            params = replace(self.params, planner=replace(pp, **IPOPT_NLP, early_stop=False, fallback_solver="none"))
+            self._fallback = Planner.shared(params, self.step_s, self.n_others)
+        return self._fallback
+
+    def _ipopt_after(self, failed: PlanSolution, p, x0, w0, cap: int) -> PlanSolution:
+        """``planner.fallback_solver``: the same guess re-solved by IPOPT; its solve if it converged
+        (its ``w`` in IPOPT's layout), else fatrop's; wall time, iterations and evaluation time of both."""
+        ipopt = self.fallback()
+        states, inputs = self.unpack(w0, x0)
+        second = ipopt.solve(p, x0, ipopt.pack(states, inputs), None, max_iter=cap)
+        out = second if second.status in ACCEPTED_STATUSES else failed
+        return replace(out, wall_s=failed.wall_s + second.wall_s, iterations=failed.iterations + second.iterations,
+                       eval_wall_s=failed.eval_wall_s + second.eval_wall_s)
