@@ -236,7 +236,6 @@ first-plan guesses the adaptive update converged in 17 of 36 solves, the monoton
 ``planner.mu_strategy``). The optimality benchmark's references and ``planner.fallback_solver``."""
 
 
-
 @dataclass(frozen=True)
 class PlannerParams(_Checked):
     """Satisficing CasADi planner, SPEC section 6."""

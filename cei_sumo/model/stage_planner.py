@@ -161,7 +161,6 @@ class StagePlanner(Planner):
         """One fatrop solve from the primal guess ``w0`` (``lam`` is ignored), capped at
         ``max_iter`` iterations (default ``planner.max_iter``)."""
         hist = self._steer_history(p)
-        w0_given = w0
         w0 = np.array(w0, dtype=float)
         lbw, ubw = self._lbw.copy(), self._ubw.copy()
         first = np.r_[x0, hist]
@@ -179,14 +178,14 @@ class StagePlanner(Planner):
         status = "Solve_Succeeded" if stats.get("success") else FATROP_FLAGS.get(flag, f"fatrop_flag_{flag}")
         solution = self._solution(sol, stats, x0, wall, status)
         if status != "Solve_Succeeded" and self.params.planner.fallback_solver == "ipopt":
-            return self._ipopt_after(solution, p, x0, np.array(w0_given, dtype=float), cap)
+            return self._ipopt_after(solution, p, x0, w0, cap)
         return solution
 
     def fallback(self) -> Planner:
         """The IPOPT planner of ``planner.fallback_solver`` (built on first use, shared)."""
         if self._fallback is None:
             pp = self.params.planner
-            params = replace(self.params, planner=replace(pp, **IPOPT_NLP, early_stop=False, fallback_solver="none"))
+            params = replace(self.params, planner=replace(pp, **IPOPT_NLP, fallback_solver="none"))
             self._fallback = Planner.shared(params, self.step_s, self.n_others)
         return self._fallback
 
@@ -194,7 +193,7 @@ class StagePlanner(Planner):
         """``planner.fallback_solver``: the same guess re-solved by IPOPT; its solve if it converged
         (its ``w`` in IPOPT's layout), else fatrop's; wall time, iterations and evaluation time of both."""
         ipopt = self.fallback()
-        states, inputs = self.unpack(w0, x0)
+        states, inputs = self.unpack(w0, x0)  # the guess as a plan (unpack ignores the steering history)
         second = ipopt.solve(p, x0, ipopt.pack(states, inputs), None, max_iter=cap)
         out = second if second.status in ACCEPTED_STATUSES else failed
         return replace(out, wall_s=failed.wall_s + second.wall_s, iterations=failed.iterations + second.iterations,
