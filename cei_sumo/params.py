@@ -228,10 +228,10 @@ when a scenario does not set them (the early-stopped IPOPT planner's, and fatrop
 plans)."""
 
 IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"],
-             "mu_strategy": "monotone"}
+             "mu_strategy": "monotone", "fallback_solver": "none"}
 """The planner fields that make a planner IPOPT at its own barrier: eq. (1) unscaled (IPOPT scales
-the problem itself), IPOPT's own barrier start (a fatrop planner's ``mu_init`` is fatrop's) and its
-default monotone update (the default planner's is adaptive; round eight: from the merging drivers'
+the problem itself), IPOPT's own barrier start (a fatrop planner's ``mu_init`` is fatrop's), its
+default monotone update and no fallback of its own (a fatrop driver's ``fallback_solver``) (the default planner's is adaptive; round eight: from the merging drivers'
 first-plan guesses the adaptive update converged in 17 of 36 solves, the monotone one in 31,
 ``planner.mu_strategy``). The optimality benchmark's references and ``planner.fallback_solver``."""
 
@@ -294,8 +294,8 @@ class PlannerParams(_Checked):
     tolerance and the same cap, and take that solve instead (the plan is still a converged optimum
     of eq. 1, or none). ``none``: fatrop's verdict stands. Replaying the optimality benchmark's 151
     replans (round eight): the largest cost gap to the reference 1.8e-2 instead of 8.12, 146
-    instead of 142 accepted (the reference: 148), 80 IPOPT re-solves; not yet in
-    ``scenarios/paper.toml``."""
+    instead of 142 accepted (the reference: 148), 80 IPOPT re-solves. ``scenarios/paper.toml``'s
+    drivers use it since round nine (analysis/paper_notes.md)."""
     weights: CostWeights = field(default_factory=CostWeights)
     multi_start: bool = True
     """Also try the full-accel and full-brake pure-pursuit roll-outs as initial guesses

@@ -140,7 +140,7 @@ def test_the_references_are_ipopt_at_its_own_barrier_and_never_looser_than_produ
 
     paper = override(DriverParams(), optimality.production_params("paper")["merge"])
     ref = optimality.ipopt(paper).planner
-    assert (ref.solver, ref.mu_strategy, ref.objective_scale) == ("ipopt", "monotone", 1.0)
+    assert (ref.solver, ref.mu_strategy, ref.objective_scale, ref.fallback_solver) == ("ipopt", "monotone", 1.0, "none")
     assert optimality.reference_ipopt(paper)["tol"] == paper.planner.tol == 1e-10
     assert optimality.same_tol_ipopt(paper) == optimality.reference_ipopt(paper)
     default = DriverParams()  # the early-stopped IPOPT planner at 1e-4
@@ -162,8 +162,10 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
     assert ref["early_stop"] is False and ref["unconverged_fallback"] is False and ref["objective_scale"] == 1.0
     assert ref["mu_init"] == SOLVER_DEFAULTS["ipopt"]["mu_init"] != paper["mu_init"]  # IPOPT's own barrier start
     assert ref["mu_strategy"] == "monotone" != DriverParams().planner.mu_strategy  # and its own barrier update
+    assert ref["fallback_solver"] == "none" != paper["fallback_solver"]  # IPOPT alone, not fatrop-then-IPOPT
     assert all(ref[k] == paper[k] for k in paper if k not in ("solver", "tol", "objective_scale", "early_stop",
-                                                              "unconverged_fallback", "mu_init", "mu_strategy"))
+                                                              "unconverged_fallback", "mu_init", "mu_strategy",
+                                                              "fallback_solver"))
     planner = override(DriverParams(is_merging=True), {"planner": ref}).planner
     assert planner.solver == "ipopt" and planner.early_stop is False and planner.max_iter == paper["max_iter"]
 

@@ -107,7 +107,7 @@ def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_and_nois
         assert {k: table[k] for k in SOLVER_DEFAULTS["fatrop"]} == SOLVER_DEFAULTS["fatrop"]
         pp = paper.runs[0].config.driver_params(role).planner
         assert (pp.solver, pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.reconsider_on_risk,
-                pp.retry_delay_s) == ("fatrop", False, 0.6, True, True, 0.1)
+                pp.retry_delay_s, pp.fallback_solver) == ("fatrop", False, 0.6, True, True, 0.1, "ipopt")
         comm = paper.runs[0].config.driver_params(role).communication
         assert (comm.noise, comm.ou_reversion_per_s, comm.alpha_v, comm.alpha_a) == ("ou", 0.5, 0.3, 0.1)
     # the single runs and the plugin keep the early-stopped IPOPT planner and the printed Wiener noise

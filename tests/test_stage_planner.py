@@ -163,10 +163,11 @@ def test_ipopt_after_fatrop_re_solves_a_guess_fatrop_does_not_converge_from(refe
     from cei_sumo import optimality
 
     paper = override(MERGE, {"planner": optimality.production_params("paper")["merge"]["planner"]})
+    assert paper.planner.fallback_solver == "ipopt"  # the paper scenario's drivers (round nine)
     p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=30.0, gap_m=30.0)
     states, inputs = reference.unpack(w_ipopt, own)
-    alone = StagePlanner(paper)
-    hybrid = StagePlanner(replace(paper, planner=replace(paper.planner, fallback_solver="ipopt")))
+    alone = StagePlanner(replace(paper, planner=replace(paper.planner, fallback_solver="none")))
+    hybrid = StagePlanner(paper)
     w0 = alone.pack(states, inputs)
     failed = alone.solve(p, own, w0, max_iter=300)
     assert failed.status == "Infeasible_Problem_Detected", failed.status
@@ -174,6 +175,7 @@ def test_ipopt_after_fatrop_re_solves_a_guess_fatrop_does_not_converge_from(refe
     assert sol.status == "Solve_Succeeded" and sol.iterations > failed.iterations
     ipopt = hybrid.fallback()
     assert type(ipopt) is Planner and ipopt.params.planner.mu_strategy == "monotone"
+    assert ipopt.params.planner.fallback_solver == "none"
     assert ipopt.params.planner.tol == paper.planner.tol
     direct = ipopt.solve(p, own, ipopt.pack(states, inputs), max_iter=300)
     assert sol.cost == direct.cost and sol.iterations == failed.iterations + direct.iterations

@@ -185,7 +185,7 @@ class StagePlanner(Planner):
         """The IPOPT planner of ``planner.fallback_solver`` (built on first use, shared)."""
         if self._fallback is None:
             pp = self.params.planner
-            params = replace(self.params, planner=replace(pp, **IPOPT_NLP, fallback_solver="none"))
+            params = replace(self.params, planner=replace(pp, **IPOPT_NLP))
             self._fallback = Planner.shared(params, self.step_s, self.n_others)
         return self._fallback
 
