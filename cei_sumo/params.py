@@ -231,9 +231,10 @@ IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAUL
              "mu_strategy": "monotone", "fallback_solver": "none"}
 """The planner fields that make a planner IPOPT at its own barrier: eq. (1) unscaled (IPOPT scales
 the problem itself), IPOPT's own barrier start (a fatrop planner's ``mu_init`` is fatrop's), its
-default monotone update and no fallback of its own (a fatrop driver's ``fallback_solver``) (the default planner's is adaptive; round eight: from the merging drivers'
+default monotone update (the default planner's is adaptive; round eight: from the merging drivers'
 first-plan guesses the adaptive update converged in 17 of 36 solves, the monotone one in 31,
-``planner.mu_strategy``). The optimality benchmark's references and ``planner.fallback_solver``."""
+``planner.mu_strategy``), and no fallback of its own (``planner.fallback_solver`` is fatrop's). The
+optimality benchmark's references, ``bench closed-loop``'s reference drivers and fatrop's fallback."""
 
 
 @dataclass(frozen=True)
