@@ -11,10 +11,11 @@ outcome* when the same vehicle goes first and the headways at the crossing are w
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-Measured with the paper scenario's drivers (round seven) on 2 idle cores: ``--seeds 10`` (90 pairs)
-took 15 minutes; a production run took 1.6-39.7 s, a reference run 2.2-34.9 s. Result: the same
-outcome in 74 of 90 (round six's adaptive-barrier reference at 1e-8: 45 of 90 with round six's
-drivers).
+Measured with the paper scenario's drivers (round nine: fatrop, IPOPT re-solving the guesses it
+does not converge from) on 2 idle cores: ``--seeds 10`` (90 pairs) took 20 minutes; a production
+run took 2.1-58.2 s, a reference run 2.3-38.3 s. Result: the same outcome in 83 of 90 (round
+seven's drivers, fatrop alone: 74; round six's adaptive-barrier reference at 1e-8: 45 of 90 with
+round six's drivers).
 """
 
 from __future__ import annotations
