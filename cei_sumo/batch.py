@@ -81,7 +81,7 @@ from typing import Callable, Iterable
 import pandas as pd
 
 from . import __version__
-from .metrics import from_json
+from .metrics import FLAGS_OR_NULL, from_json
 from .scenario import RunSpec, Scenario, load_scenario
 
 TIMING_COLUMNS = re.compile(r"wall|solver_time|build_time|build_s|real_time_factor|steps_per_s|^cpu_")
@@ -299,12 +299,15 @@ class ResultStore:
 
 def _typed(df: pd.DataFrame) -> pd.DataFrame:
     """Column types from JSON rows (null = missing): true/false/null -> nullable boolean,
-    numbers/null -> float, all-null outcome columns -> float NaN."""
+    numbers/null -> float, all-null outcome columns -> float NaN, but nullable boolean for the
+    outcome's flags (:data:`metrics.FLAGS_OR_NULL`), whatever the rows hold."""
     for col in df.columns:
         if df[col].dtype != object or col == "error":
             continue
         values = [v for v in df[col] if v is not None and not (isinstance(v, float) and math.isnan(v))]
-        if not values:
+        if not values and col in FLAGS_OR_NULL:
+            df[col] = pd.array([None] * len(df), dtype="boolean")
+        elif not values:
             df[col] = pd.array([math.nan] * len(df), dtype="float64")
         elif all(isinstance(v, bool) for v in values):
             df[col] = df[col].astype("boolean")

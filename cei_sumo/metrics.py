@@ -258,6 +258,13 @@ def through_speed_change(through_speed_mps: np.ndarray) -> dict:
     }
 
 
+FLAGS_OR_NULL = ("merged_first", "closing_after_crossing", "relaxed_after_crossing",
+                 "time_headway_grew_after_crossing")
+"""The :func:`outcome` fields that are true, false or null (None: the question does not arise,
+e.g. no behind-merge). A summary table types them as nullable booleans even when every row is
+null, so that a few rows (``--limit 4``) have the types of the whole batch."""
+
+
 def outcome(trace: pd.DataFrame, track: TrackParams | None = None, vehicle: VehicleParams | None = None) -> dict:
     """The SPEC section 8 outcome of one run.
 

@@ -134,6 +134,25 @@ def test_a_run_is_reproducible_alone(reference, tmp_path):
     pd.testing.assert_frame_equal(trace, result.trace, check_dtype=False)
 
 
+def test_a_few_rows_are_typed_like_the_whole_batch():
+    """A summary of a few rows (``--limit 4``) where no run merges behind has the relaxation flags
+    null in every row; they are still nullable booleans, as in the whole batch, so that the few
+    rows equal the batch's first rows column for column. An all-null number stays float NaN."""
+    from cei_sumo.metrics import FLAGS_OR_NULL
+
+    flags = {k: None for k in FLAGS_OR_NULL}
+    few = batch._typed(pd.DataFrame([{**flags, "merged_first": True, "ttc_at_crossing_s": None},
+                                     {**flags, "merged_first": True, "ttc_at_crossing_s": None}]))
+    whole = batch._typed(pd.DataFrame([{**flags, "merged_first": True, "ttc_at_crossing_s": None},
+                                       {**flags, "merged_first": True, "ttc_at_crossing_s": None},
+                                       {"merged_first": False, "closing_after_crossing": False,
+                                        "relaxed_after_crossing": False, "time_headway_grew_after_crossing": True,
+                                        "ttc_at_crossing_s": 3.5}]))
+    assert all(str(few[k].dtype) == "boolean" and few[k].isna().all() for k in FLAGS_OR_NULL if k != "merged_first")
+    assert few["ttc_at_crossing_s"].dtype == "float64" and few["ttc_at_crossing_s"].isna().all()
+    pd.testing.assert_frame_equal(few, whole.head(2))
+
+
 def test_two_workers_give_the_same_summary(reference, tmp_path):
     sc = load_scenario(scenario_file(tmp_path))
     run_batch(sc, tmp_path / "out", workers=2, progress=False)
