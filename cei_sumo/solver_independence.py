@@ -34,8 +34,8 @@ OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "wall_ti
 
 def reference_planner(planner: dict) -> dict:
     """A scenario's planner table with the optimality benchmark's reference solver (module docstring)."""
-    from .optimality import IPOPT_NLP, reference_tol
-    from .params import DriverParams, override
+    from .optimality import reference_tol
+    from .params import IPOPT_NLP, DriverParams, override
 
     tol = override(DriverParams(), {"planner": planner}).planner.tol  # unset: the solver's default
     return dict(planner, **IPOPT_NLP, tol=reference_tol(tol), early_stop=False, unconverged_fallback=False)

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrics import THROUGH_SPEED_TOLERANCE_MPS, TTC_SERIES_EVERY_S, TTC_WINDOW_S, ttc_series_after_crossing
+from ..metrics import (FLAGS_OR_NULL, THROUGH_SPEED_TOLERANCE_MPS, TTC_SERIES_EVERY_S, TTC_WINDOW_S,
+                       ttc_series_after_crossing)
 
 REQUIRED_COLUMNS = ("run_id", "status", "gap_m", "dv_kmh", "merged", "merged_first", "headway_at_crossing_m")
 """Columns the report cannot do without (every summary written by ``cei-sumo batch`` has them)."""
@@ -147,8 +148,7 @@ def _complete(runs: pd.DataFrame) -> pd.DataFrame:
         if col not in runs:
             runs[col] = "unknown"
         runs[col] = runs[col].fillna("unknown").astype(str)
-    for col in ("merged", "merged_first", "collision", "through_kept_speed", "closing_after_crossing",
-                "relaxed_after_crossing", "time_headway_grew_after_crossing"):
+    for col in ("merged", "collision", "through_kept_speed", *FLAGS_OR_NULL):
         if col in runs:
             runs[col] = _boolean(runs[col])
     if "through_kept_speed" not in runs and "through_speed_change_mps" in runs:
