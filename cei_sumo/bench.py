@@ -169,14 +169,21 @@ def main(argv: list[str] | None = None) -> int:
                         "below use the default planner")
     p.set_defaults(func=bench_planner)
     o = sub.add_parser("optimality", help="plans against a converged reference (cost gap, acceptance, speed-up)")
-    o.add_argument("--seeds", type=int, default=3, help="seeds per condition (default 3: about 120 replans)")
+    o.add_argument("--seeds", type=int, default=3,
+                   help="repetitions of each condition of the paper scenario recorded first (default 3: about 140 "
+                        "replans); more follow until --per-reason is met")
     o.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     o.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
     o.add_argument("--replans", type=int, default=0,
                    help="re-solve a seeded sample of at least this many replans, every reason kept (default: all)")
     o.add_argument("--per-reason", type=int, default=100,
-                   help="... and at least this many of every replan reason, all of a reason that has fewer "
-                        "(default 100; 0: no minimum)")
+                   help="record further repetitions (of every condition, one at a time) until every replan reason "
+                        "has this many replans, then re-solve a seeded sample of this many of each (all of a reason "
+                        "that has fewer at --max-seeds; default 100; 0: the --seeds only, every replan)")
+    o.add_argument("--max-seeds", type=int, default=40,
+                   help="at most this many repetitions of each condition in all (default 40)")
+    o.add_argument("--workers", type=int, default=2,
+                   help="worker processes for the runs and the re-solves (default 2; the results do not depend on it)")
     o.add_argument("--solver", choices=["paper", "ipopt", "fatrop"], default="paper",
                    help="production planner of the recorded runs and of the re-solves (default: paper, the "
                         "drivers of scenarios/paper.toml; ipopt: the default planner, early-stopped; fatrop: "

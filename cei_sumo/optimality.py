@@ -1,7 +1,9 @@
 """Are the plans the drivers take converged optima of eq. (1)? (``python -m cei_sumo.bench optimality``)
 
 Replans are recorded in closed-loop runs in SUMO (:attr:`.model.driver.CEIDriver.replan_log`:
-the NLP's parameters, every initial guess the driver tries, the belief, the replan's reason).
+the NLP's parameters, every initial guess the driver tries, the belief, the replan's reason): the
+paper scenario's own runs (its seeds and risk thresholds, :func:`paper_runs`), repetition by
+repetition until every replan reason has its minimum (:func:`record_until`).
 Each recorded replan is then re-solved, from the same initial guesses and with the driver's
 own acceptance and pick rule (:meth:`.model.driver.CEIDriver.pick`), by three solvers:
 
@@ -23,9 +25,9 @@ converged from, how often they reached the same optimum, and whose was lower whe
 
 from __future__ import annotations
 
-import itertools
 import math
 import statistics
+import sys
 import time
 from dataclasses import dataclass, replace
 
@@ -85,24 +87,111 @@ SAME_GUESS_TOL = 1e-3
 within this relative gap (:func:`relative_gap`), the bound that G is held to."""
 
 
-def record(conditions, seeds, max_time_s: float | None = None, role_params: dict | None = None) -> list[dict]:
-    """Closed-loop runs of the paper's scenario; every CEI replan of both drivers, with its run.
+def _record_run(job: tuple) -> list[dict]:
+    """One closed-loop run ``(run_id, RunConfig)``: every CEI replan of both drivers, with its run."""
+    from .simulation import run
 
-    ``role_params``: each role's driver parameter overrides (:func:`production_params`; default:
-    none, the default planner)."""
-    from .simulation import RunConfig, run
+    run_id, config = job
+    logs: dict = {}
+    run(config, replan_logs=logs)
+    out = []
+    for role, replans in logs.items():
+        for i, rec in enumerate(replans):
+            rec.update(role=role, run=run_id, index=i)
+            out.append(rec)
+    return out
+
+
+def _pool(workers: int):
+    """``workers`` spawned processes (libsumo and CasADi are not forked), or None for one."""
+    if workers <= 1:
+        return None
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def paper_runs(gaps, dvs, role_params: dict | None = None, max_time_s: float | None = None) -> list:
+    """The packaged paper scenario's runs (``scenarios/paper.toml``: its seeds and risk thresholds,
+    the ones the committed batch ran) of the conditions ``gaps`` × ``dvs``, as ``(repetition,
+    run_id, RunConfig)`` in the scenario's order, with each role's driver parameters replaced by
+    ``role_params`` (:func:`production_params`) when given."""
+    from .params import freeze
+    from .scenario import load_scenario
 
     out = []
-    roles = {role: tuple((role_params or {}).get(role, {}).items()) for role in ("merge", "through")}
-    for seed, (gap, dv) in itertools.product(seeds, conditions):
-        logs: dict = {}
-        kwargs = {"max_time_s": max_time_s} if max_time_s else {}
-        run(RunConfig(gap_m=gap, dv_kmh=dv, seed=seed, merge_params=roles["merge"], through_params=roles["through"],
-                      **kwargs), replan_logs=logs)
-        for role, replans in logs.items():
-            for i, rec in enumerate(replans):
-                rec.update(role=role, run=f"gap {gap:g} dv {dv:g} seed {seed}", index=i)
-                out.append(rec)
+    for r in load_scenario("paper").runs:
+        config = r.config
+        if config.gap_m not in gaps or config.dv_kmh not in dvs:
+            continue
+        changes = {} if max_time_s is None else {"max_time_s": max_time_s}
+        if role_params is not None:
+            changes.update({f"{role}_params": freeze(role_params.get(role, {})) for role in ("merge", "through")})
+        out.append((r.repetition, r.run_id, replace(config, **changes)))
+    return out
+
+
+def counts(records: list[dict]) -> dict:
+    """Replans per reason (:data:`REASONS` first, then any other)."""
+    out = {r: 0 for r in REASONS}
+    for rec in records:
+        out[rec["reason"]] = out.get(rec["reason"], 0) + 1
+    return out
+
+
+def record_until(runs: list, repetitions: int, per_reason: int = 0, max_repetitions: int | None = None,
+                 workers: int = 1, progress=None) -> list[dict]:
+    """Every CEI replan of both drivers of ``runs`` (:func:`paper_runs`), repetition by repetition:
+    the first ``repetitions`` of every condition, then one more repetition of every condition at a
+    time until every replan reason of :data:`REASONS` has ``per_reason`` replans or
+    ``max_repetitions`` is reached.
+
+    Deterministic: the records come in the runs' order, and which repetitions are kept depends only
+    on the replans of the repetitions before, not on the number of ``workers`` or on the order in
+    which runs finish (runs started beyond the last repetition kept are dropped)."""
+    import collections
+
+    last = repetitions if not per_reason else (max_repetitions if max_repetitions is not None else math.inf)
+    last = max(last, repetitions)
+    by_rep: dict = {}
+    for rep, run_id, config in runs:
+        if rep < last:
+            by_rep.setdefault(rep, []).append((run_id, config))
+    reps = sorted(by_rep)
+    out: list[dict] = []
+    pool = _pool(workers)
+    try:
+        jobs = ((rep, job) for rep in reps for job in by_rep[rep])
+        if pool is None:
+            results = ((rep, _record_run(job)) for rep, job in jobs)
+        else:
+            pending: collections.deque = collections.deque()
+
+            def in_order():
+                for rep, job in jobs:  # keep every worker busy, and take the runs back in order
+                    pending.append((rep, pool.submit(_record_run, job)))
+                    if len(pending) >= 2 * workers:
+                        rep0, fut = pending.popleft()
+                        yield rep0, fut.result()
+                while pending:
+                    rep0, fut = pending.popleft()
+                    yield rep0, fut.result()
+
+            results = in_order()
+        left = {rep: len(by_rep[rep]) for rep in reps}
+        for rep, recs in results:
+            out += recs
+            left[rep] -= 1
+            if left[rep] == 0:
+                c = counts(out)
+                if progress:
+                    progress(rep + 1, c)
+                if rep + 1 >= repetitions and all(c[r] >= per_reason for r in REASONS):
+                    break
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     return out
 
 
@@ -166,39 +255,58 @@ def relative_gap(j_prod: float, j_ref: float) -> float:
     return (j_prod - j_ref) / max(abs(j_ref), 1e-6)
 
 
-def run_benchmark(records: list[dict], out=print) -> int:
-    """Re-solve every record with the three solvers; print the table and the summary line.
+_SOLVERS: dict = {}
+"""Per process: each recording driver's (role, parameters) solvers, built once (:func:`_solvers`)."""
 
-    The production solver is the recording drivers' own (``planner.solver`` of the records'
-    parameters); the two references are always IPOPT (:class:`.model.planner.Planner`)."""
+SOLVER_NAMES = ("production", "reference", "same tol")
+
+
+def _solvers(role: str, params) -> dict:
+    """The driver of ``params`` and its three planners: production (the driver's own), the tight
+    reference and IPOPT at the production tolerance (the reference itself when that is the same)."""
     from .model.driver import CEIDriver
     from .model.planner import Planner
 
-    by_role = {}
-    results = {"production": [], "reference": [], "same tol": []}
-    for rec in records:
-        params = rec["params"]
-        key = (rec["role"], params)
-        if key not in by_role:
-            driver = CEIDriver(params, np.random.default_rng(0), 27.8)
-            by_role[key] = {
-                "driver": driver,
-                "production": driver.planner,
-                "reference": Planner(ipopt(params), ipopt_options=reference_ipopt(params)),
-            }
-            # IPOPT at the production tolerance is the reference itself when the production solver
-            # converges to 1e-8 or tighter: then solved once
-            same = same_tol_ipopt(params)
-            by_role[key]["same tol"] = (by_role[key]["reference"] if same == reference_ipopt(params)
-                                        else Planner(ipopt(params), ipopt_options=same))
-        solvers = by_role[key]
-        d = solvers["driver"]
-        for name in results:
-            cap = None if name == "production" else REFERENCE_MAX_ITER
-            if name == "same tol" and solvers[name] is solvers["reference"]:
-                results[name].append(results["reference"][-1])
-            else:
-                results[name].append(resolve(rec, d, solvers[name], cap))
+    key = (role, params)
+    if key not in _SOLVERS:
+        driver = CEIDriver(params, np.random.default_rng(0), 27.8)
+        solvers = {"driver": driver, "production": driver.planner,
+                   "reference": Planner(ipopt(params), ipopt_options=reference_ipopt(params))}
+        # IPOPT at the production tolerance is the reference itself when the production solver
+        # converges to 1e-8 or tighter: then solved once
+        same = same_tol_ipopt(params)
+        solvers["same tol"] = (solvers["reference"] if same == reference_ipopt(params)
+                               else Planner(ipopt(params), ipopt_options=same))
+        _SOLVERS[key] = solvers
+    return _SOLVERS[key]
+
+
+def _resolve_all(rec: dict) -> tuple:
+    """One record re-solved by the three solvers (:data:`SOLVER_NAMES`), each from the same guesses."""
+    solvers = _solvers(rec["role"], rec["params"])
+    out: dict = {}
+    for name in SOLVER_NAMES:
+        if name == "same tol" and solvers[name] is solvers["reference"]:
+            out[name] = out["reference"]
+        else:
+            out[name] = resolve(rec, solvers["driver"], solvers[name], None if name == "production" else REFERENCE_MAX_ITER)
+    return tuple(out[name] for name in SOLVER_NAMES)
+
+
+def run_benchmark(records: list[dict], out=print, workers: int = 1) -> int:
+    """Re-solve every record with the three solvers; print the table and the summary line.
+
+    The production solver is the recording drivers' own (``planner.solver`` of the records'
+    parameters); the two references are always IPOPT (:class:`.model.planner.Planner`). With
+    ``workers`` > 1 the records are shared among spawned processes: each record is solved by all
+    three solvers in one process, one after the other, so their times are measured alike."""
+    pool = _pool(workers)
+    try:
+        solved = list(map(_resolve_all, records) if pool is None else pool.map(_resolve_all, records))
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    results = {name: [s[i] for s in solved] for i, name in enumerate(SOLVER_NAMES)}
     return report(records, results, out)
 
 
@@ -290,12 +398,26 @@ def main(args) -> int:
     roles = production_params(getattr(args, "solver", "paper"))
     for line in describe(roles):
         print("production " + line)
-    records = record(list(itertools.product(args.gaps, args.dvs)), range(args.seeds), role_params=roles)
-    print(f"recorded {len(records)} replans in {time.perf_counter() - t0:.0f} s: "
-          + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))
     per_reason = getattr(args, "per_reason", 0)
+    max_reps = getattr(args, "max_seeds", None)
+
+    def progress(n, c):
+        print(f"  repetitions 0-{n - 1} recorded ({time.perf_counter() - t0:.0f} s): "
+              + ", ".join(f"{r} {k}" for r, k in c.items()), file=sys.stderr, flush=True)
+
+    runs = paper_runs(args.gaps, args.dvs, roles)
+    records = record_until(runs, args.seeds, per_reason, max_reps, workers=getattr(args, "workers", 1),
+                           progress=progress)
+    c = counts(records)
+    n_runs = len({rec["run"] for rec in records})
+    print(f"recorded {len(records)} replans of {n_runs} runs of the paper scenario in {time.perf_counter() - t0:.0f} s: "
+          + ", ".join(f"{r} {k}" for r, k in c.items()))
+    short = [r for r in REASONS if c[r] < per_reason]
+    if short:
+        print(f"fewer than {per_reason} replans of {', '.join(short)} in {max_reps} repetitions (--max-seeds): "
+              "all of them are re-solved")
     if (args.replans and len(records) > args.replans) or per_reason:
         records = select(records, args.replans, per_reason=per_reason)
         print(f"re-solving a seeded sample of {len(records)}: "
-              + ", ".join(f"{r} {sum(rec['reason'] == r for rec in records)}" for r in REASONS))
-    return run_benchmark(records)
+              + ", ".join(f"{r} {k}" for r, k in counts(records).items()))
+    return run_benchmark(records, workers=getattr(args, "workers", 1))

@@ -176,3 +176,22 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
     none = {"merged_first": None, "headway_at_crossing_m": None}
     assert same_outcome(none, dict(none)) and not same_outcome(none, a)
     assert not same_outcome({"merged_first": False, "headway_at_crossing_m": float("nan")}, a)
+
+
+def test_recording_goes_on_repetition_by_repetition_and_does_not_depend_on_the_workers():
+    """``--per-reason``: whole repetitions of the paper scenario's runs are added until every
+    reason has its minimum or ``max_repetitions`` is reached (0.1 s runs have only first replans,
+    so all three are recorded); the records and their order are the same with two worker
+    processes as with one."""
+    key = lambda recs: [(r["run"], r["role"], r["index"], r["reason"], r["label"], repr(r["cost"])) for r in recs]  # noqa: E731
+    runs = optimality.paper_runs([30.0], [30.0], max_time_s=0.1)
+    assert [rep for rep, _, _ in runs] == list(range(100)) and runs[0][2].max_time_s == 0.1
+    base = optimality.record_until(runs, 1)
+    assert {r["run"] for r in base} == {"c04_gap30_dv30_r000"}
+    seen = []
+    more = optimality.record_until(runs, 1, 3, max_repetitions=3, workers=2,
+                                   progress=lambda n, c: seen.append((n, c["first"])))
+    assert seen == [(1, 2), (2, 4), (3, 6)]
+    assert [r["run"] for r in more if r["role"] == "merge"] == [f"c04_gap30_dv30_r{k:03d}" for k in range(3)]
+    assert key(more[:len(base)]) == key(base)
+    assert key(optimality.record_until(runs, 1, 3, max_repetitions=3)) == key(more)
