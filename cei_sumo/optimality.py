@@ -256,21 +256,28 @@ def relative_gap(j_prod: float, j_ref: float) -> float:
 
 
 _SOLVERS: dict = {}
-"""Per process: each recording driver's (role, parameters) solvers, built once (:func:`_solvers`)."""
+"""Per process: the solvers of each recording driver's (role, parameters but ``rho``), built once
+(:func:`_solvers`)."""
+_DRIVERS: dict = {}
+"""Per process: the driver of the last record's (role, parameters), on the shared solvers."""
 
 SOLVER_NAMES = ("production", "reference", "same tol")
 
 
 def _solvers(role: str, params) -> dict:
     """The driver of ``params`` and its three planners: production (the driver's own), the tight
-    reference and IPOPT at the production tolerance (the reference itself when that is the same)."""
+    reference and IPOPT at the production tolerance (the reference itself when that is the same).
+
+    The NLP does not depend on the risk threshold ``rho`` (:meth:`.model.planner.Planner.shared`),
+    which the paper scenario draws per run: the planners are built once for all thresholds, and
+    only the driver, whose verdicts take the record's ``rho``, is made per run."""
     from .model.driver import CEIDriver
     from .model.planner import Planner
 
-    key = (role, params)
+    key = (role, replace(params, rho=1.0))
     if key not in _SOLVERS:
-        driver = CEIDriver(params, np.random.default_rng(0), 27.8)
-        solvers = {"driver": driver, "production": driver.planner,
+        production = Planner.shared(params)
+        solvers = {"production": production,
                    "reference": Planner(ipopt(params), ipopt_options=reference_ipopt(params))}
         # IPOPT at the production tolerance is the reference itself when the production solver
         # converges to 1e-8 or tighter: then solved once
@@ -278,7 +285,10 @@ def _solvers(role: str, params) -> dict:
         solvers["same tol"] = (solvers["reference"] if same == reference_ipopt(params)
                                else Planner(ipopt(params), ipopt_options=same))
         _SOLVERS[key] = solvers
-    return _SOLVERS[key]
+    solvers = _SOLVERS[key]
+    if _DRIVERS.get(role, (None,))[0] != params:
+        _DRIVERS[role] = (params, CEIDriver(params, np.random.default_rng(0), 27.8, planner=solvers["production"]))
+    return dict(solvers, driver=_DRIVERS[role][1])
 
 
 def _resolve_all(rec: dict) -> tuple:
