@@ -184,9 +184,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="at most this many repetitions of each condition in all (default 40)")
     o.add_argument("--workers", type=int, default=2,
                    help="worker processes for the runs and the re-solves (default 2; the results do not depend on it)")
+    o.add_argument("--scenario", default="paper",
+                   help="scenario name or file whose runs are recorded and, with --solver paper, whose drivers are "
+                        "production (default: the packaged paper scenario); its cells need gap_m and dv_kmh")
     o.add_argument("--solver", choices=["paper", "ipopt", "fatrop"], default="paper",
                    help="production planner of the recorded runs and of the re-solves (default: paper, the "
-                        "drivers of scenarios/paper.toml; ipopt: the default planner, early-stopped; fatrop: "
+                        "drivers of --scenario, scenarios/paper.toml unless set; ipopt: the default planner, early-stopped; fatrop: "
                         "fatrop with its defaults)")
     o.set_defaults(func=_bench_optimality)
     c = sub.add_parser("closed-loop", help="the paper scenario's runs with its drivers and with the reference planner")

@@ -112,16 +112,17 @@ def _pool(workers: int):
     return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
 
-def paper_runs(gaps, dvs, role_params: dict | None = None, max_time_s: float | None = None) -> list:
-    """The packaged paper scenario's runs (``scenarios/paper.toml``: its seeds and risk thresholds,
-    the ones the committed batch ran) of the conditions ``gaps`` × ``dvs``, as ``(repetition,
-    run_id, RunConfig)`` in the scenario's order, with each role's driver parameters replaced by
-    ``role_params`` (:func:`production_params`) when given."""
+def paper_runs(gaps, dvs, role_params: dict | None = None, max_time_s: float | None = None,
+               scenario: str = "paper") -> list:
+    """The runs of ``scenario`` (default: the packaged paper scenario, ``scenarios/paper.toml``: its
+    seeds and risk thresholds, the ones the committed batch ran) of the conditions ``gaps`` ×
+    ``dvs``, as ``(repetition, run_id, RunConfig)`` in the scenario's order, with each role's
+    driver parameters replaced by ``role_params`` (:func:`production_params`) when given."""
     from .params import freeze
     from .scenario import load_scenario
 
     out = []
-    for r in load_scenario("paper").runs:
+    for r in load_scenario(scenario).runs:
         config = r.config
         if config.gap_m not in gaps or config.dv_kmh not in dvs:
             continue
@@ -195,17 +196,18 @@ def record_until(runs: list, repetitions: int, per_reason: int = 0, max_repetiti
     return out
 
 
-def production_params(solver: str) -> dict:
+def production_params(solver: str, scenario: str = "paper") -> dict:
     """Each role's driver parameter overrides (tables, as in a scenario) of a production planner.
 
-    ``paper``: the drivers of the packaged paper scenario (``scenarios/paper.toml``, whatever
-    planner it sets; since round four converged fatrop drivers); ``fatrop``: fatrop with its
-    defaults; ``ipopt``: the default planner (IPOPT with its early stop)."""
+    ``paper``: the drivers of ``scenario`` (default: the packaged paper scenario,
+    ``scenarios/paper.toml``, whatever planner it sets; since round four converged fatrop
+    drivers); ``fatrop``: fatrop with its defaults; ``ipopt``: the default planner (IPOPT with its
+    early stop)."""
     if solver == "paper":
         from .scenario import load_scenario
         from .params import thaw
 
-        config = load_scenario("paper").runs[0].config
+        config = load_scenario(scenario).runs[0].config
         return {"merge": thaw(config.merge_params), "through": thaw(config.through_params)}
     if solver == "fatrop":
         from .model.stage_planner import FATROP_PLANNER
@@ -405,7 +407,8 @@ def select(records: list[dict], n_min: int, rng_seed: int = 0, per_reason: int =
 
 def main(args) -> int:
     t0 = time.perf_counter()
-    roles = production_params(getattr(args, "solver", "paper"))
+    scenario = getattr(args, "scenario", "paper")
+    roles = production_params(getattr(args, "solver", "paper"), scenario)
     for line in describe(roles):
         print("production " + line)
     per_reason = getattr(args, "per_reason", 0)
@@ -415,12 +418,12 @@ def main(args) -> int:
         print(f"  repetitions 0-{n - 1} recorded ({time.perf_counter() - t0:.0f} s): "
               + ", ".join(f"{r} {k}" for r, k in c.items()), file=sys.stderr, flush=True)
 
-    runs = paper_runs(args.gaps, args.dvs, roles)
+    runs = paper_runs(args.gaps, args.dvs, roles, scenario=scenario)
     records = record_until(runs, args.seeds, per_reason, max_reps, workers=getattr(args, "workers", 1),
                            progress=progress)
     c = counts(records)
     n_runs = len({rec["run"] for rec in records})
-    print(f"recorded {len(records)} replans of {n_runs} runs of the paper scenario in {time.perf_counter() - t0:.0f} s: "
+    print(f"recorded {len(records)} replans of {n_runs} runs of {scenario} in {time.perf_counter() - t0:.0f} s: "
           + ", ".join(f"{r} {k}" for r, k in c.items()))
     short = [r for r in REASONS if c[r] < per_reason]
     if short:

@@ -195,3 +195,20 @@ def test_recording_goes_on_repetition_by_repetition_and_does_not_depend_on_the_w
     assert [r["run"] for r in more if r["role"] == "merge"] == [f"c04_gap30_dv30_r{k:03d}" for k in range(3)]
     assert key(more[:len(base)]) == key(base)
     assert key(optimality.record_until(runs, 1, 3, max_repetitions=3)) == key(more)
+
+
+def test_another_scenario_gives_its_runs_and_its_drivers(tmp_path):
+    """``bench optimality --scenario F``: the runs and, with ``--solver paper``, the drivers are F's."""
+    from cei_sumo.resources import scenario_path
+
+    text = scenario_path("paper").read_text()
+    assert text.count("objective_scale = 1e-2") == 2
+    variant = tmp_path / "variant.toml"
+    variant.write_text(text.replace("objective_scale = 1e-2", "objective_scale = 1e-1"))
+    roles = optimality.production_params("paper", str(variant))
+    assert {role: roles[role]["planner"]["objective_scale"] for role in ("merge", "through")} == {"merge": 0.1, "through": 0.1}
+    runs = optimality.paper_runs([40.0], [20.0], roles, scenario=str(variant))
+    paper = optimality.paper_runs([40.0], [20.0])
+    assert [(rep, run_id, c.seed, c.rho_merge) for rep, run_id, c in runs] == [
+        (rep, run_id, c.seed, c.rho_merge) for rep, run_id, c in paper]
+    assert dict(dict(runs[0][2].merge_params)["planner"])["objective_scale"] == 0.1
