@@ -151,8 +151,6 @@ def record_until(runs: list, repetitions: int, per_reason: int = 0, max_repetiti
     Deterministic: the records come in the runs' order, and which repetitions are kept depends only
     on the replans of the repetitions before, not on the number of ``workers`` or on the order in
     which runs finish (runs started beyond the last repetition kept are dropped)."""
-    import collections
-
     last = repetitions if not per_reason else (max_repetitions if max_repetitions is not None else math.inf)
     last = max(last, repetitions)
     by_rep: dict = {}
@@ -160,26 +158,13 @@ def record_until(runs: list, repetitions: int, per_reason: int = 0, max_repetiti
         if rep < last:
             by_rep.setdefault(rep, []).append((run_id, config))
     reps = sorted(by_rep)
+    order = [(rep, job) for rep in reps for job in by_rep[rep]]
     out: list[dict] = []
     pool = _pool(workers)
     try:
-        jobs = ((rep, job) for rep in reps for job in by_rep[rep])
-        if pool is None:
-            results = ((rep, _record_run(job)) for rep, job in jobs)
-        else:
-            pending: collections.deque = collections.deque()
-
-            def in_order():
-                for rep, job in jobs:  # keep every worker busy, and take the runs back in order
-                    pending.append((rep, pool.submit(_record_run, job)))
-                    if len(pending) >= 2 * workers:
-                        rep0, fut = pending.popleft()
-                        yield rep0, fut.result()
-                while pending:
-                    rep0, fut = pending.popleft()
-                    yield rep0, fut.result()
-
-            results = in_order()
+        # results in the runs' order; on an early stop the runs not yet started are cancelled
+        results = zip((rep for rep, _ in order),
+                      (map if pool is None else pool.map)(_record_run, [job for _, job in order]))
         left = {rep: len(by_rep[rep]) for rep in reps}
         for rep, recs in results:
             out += recs
