@@ -8,11 +8,13 @@ Each recorded replan is then re-solved, from the same initial guesses and with t
 own acceptance and pick rule (:meth:`.model.driver.CEIDriver.pick`), by three solvers:
 
 - ``production``: the shipped planner;
-- ``reference``: IPOPT converged tightly (``tol`` 1e-8, or the production solver's when that is
+- ``reference``: IPOPT converged tightly (``tol`` 1e-10, or the production solver's when that is
   tighter; no acceptable-level stop, default scaling, IPOPT's own monotone barrier update, a high
   iteration cap);
 - ``same tol``: IPOPT converged to the production solver's own tolerance (no early stop), the
-  baseline of the speed-up; the reference itself when the production tolerance is 1e-8 or tighter.
+  baseline of the speed-up; the reference itself when the production tolerance is 1e-10 or
+  tighter, and the production solve itself when the production planner is that IPOPT (the paper
+  scenario's since round eleven: the speed-up is then 1.0 by definition).
 
 The cost gap of a replan that production and reference both accept is
 ``(J_production - J_reference) / max(|J_reference|, 1e-6)``: a production plan may be better
@@ -39,17 +41,20 @@ REASONS = ("first", "risk", "retry", "plan_end")
 
 REFERENCE_MAX_ITER = 3000
 """Iteration cap of the reference solves (high: a reference solve is not cut short)."""
-REFERENCE_IPOPT = {"tol": 1.0e-8, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based",
+REFERENCE_IPOPT = {"tol": 1.0e-10, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based",
                    "max_iter": REFERENCE_MAX_ITER}
-"""The tightly converged reference: IPOPT defaults but for the tolerance (at most 1e-8, and never
+"""The tightly converged reference: IPOPT defaults but for the tolerance (1e-10, and never
 looser than the production solver's: :func:`reference_tol`) and no early stop; with
 :data:`IPOPT_NLP`, IPOPT's own barrier."""
 
 
 def reference_tol(production_tol: float) -> float:
-    """The reference's tolerance: 1e-8, or the production solver's own when that is tighter (the
-    paper scenario's fatrop converges to 1e-10; at 1e-8 IPOPT's optimum of a merging first plan
-    lay up to 8e-4 above the one it reaches at 1e-10, round eight)."""
+    """The reference's tolerance: 1e-10, or the production solver's own when that is tighter.
+
+    Issue 14 asks for at most 1e-8; at 1e-8 IPOPT's optimum of a merging first plan lay up to 8e-4
+    above the one it reaches at 1e-10 (round eight), too close to the 1e-3 the gap is held to, so
+    the reference converges to 1e-10 (round eleven; until then 1e-8, or the production fatrop's
+    1e-10, which was the paper scenario's reference)."""
     return min(REFERENCE_IPOPT["tol"], production_tol)
 
 
@@ -267,10 +272,15 @@ def _solvers(role: str, params) -> dict:
         solvers = {"production": production,
                    "reference": Planner(ipopt(params), ipopt_options=reference_ipopt(params))}
         # IPOPT at the production tolerance is the reference itself when the production solver
-        # converges to 1e-8 or tighter: then solved once
+        # converges to 1e-10 or tighter, and the production planner itself when that is IPOPT at
+        # its own barrier without an early stop (only the cap would differ): then solved once
         same = same_tol_ipopt(params)
-        solvers["same tol"] = (solvers["reference"] if same == reference_ipopt(params)
-                               else Planner(ipopt(params), ipopt_options=same))
+        if same == reference_ipopt(params):
+            solvers["same tol"] = solvers["reference"]
+        elif ipopt(params) == params and not params.planner.early_stop:
+            solvers["same tol"] = production
+        else:
+            solvers["same tol"] = Planner(ipopt(params), ipopt_options=same)
         _SOLVERS[key] = solvers
     solvers = _SOLVERS[key]
     if _DRIVERS.get(role, (None,))[0] != params:
@@ -285,6 +295,8 @@ def _resolve_all(rec: dict) -> tuple:
     for name in SOLVER_NAMES:
         if name == "same tol" and solvers[name] is solvers["reference"]:
             out[name] = out["reference"]
+        elif name == "same tol" and solvers[name] is solvers["production"]:
+            out[name] = out["production"]
         else:
             out[name] = resolve(rec, solvers["driver"], solvers[name], None if name == "production" else REFERENCE_MAX_ITER)
     return tuple(out[name] for name in SOLVER_NAMES)

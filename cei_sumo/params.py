@@ -332,7 +332,7 @@ class PlannerParams(_Checked):
     early_stop: bool = None  # type: ignore[assignment]
     """IPOPT only: stop a solve at its first acceptable iterate (``acceptable_iter`` 1,
     ``acceptable_tol`` 1e-2: the early-stopped default planner) rather than at ``tol`` (unset: the
-    solver's, :data:`SOLVER_DEFAULTS`). False with ``tol = 1e-8`` and ``objective_scale = 1`` is the
+    solver's, :data:`SOLVER_DEFAULTS`). False with ``tol = 1e-10`` and ``objective_scale = 1`` is the
     optimality benchmark's reference, which ``python -m cei_sumo.bench closed-loop`` drives in
     closed loop. fatrop has no early stop (its "acceptable" point is not a converged plan)."""
     unconverged_plan_s: float = 1.0

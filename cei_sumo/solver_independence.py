@@ -3,7 +3,7 @@
 The paper scenario's runs (``scenarios/paper.toml``, its seeds and risk thresholds) of the nine
 conditions, the first ``--seeds`` repetitions of each, are run twice: with the scenario's own
 drivers (production) and with the same drivers whose planner is the optimality benchmark's
-reference (:data:`cei_sumo.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-8 or the
+reference (:data:`cei_sumo.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-10 or the
 scenario's tolerance when that is tighter, no acceptable-level stop, IPOPT's own gradient-based
 scaling and monotone barrier update, eq. 1 unscaled, no unconverged fallback; the caps, the
 guesses and the pick rule are the scenario's). A run has the *same

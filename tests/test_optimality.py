@@ -133,18 +133,24 @@ def test_the_default_production_planner_is_the_paper_scenarios_drivers():
 
 
 def test_the_references_are_ipopt_at_its_own_barrier_and_never_looser_than_production():
-    """The benchmark's reference: IPOPT's monotone barrier update and its barrier start, at 1e-8 or at
-    the production tolerance when that is tighter; IPOPT at the production tolerance is then the
-    reference itself (solved once)."""
+    """The benchmark's reference: IPOPT's monotone barrier update and its barrier start, at 1e-10 or
+    at the production tolerance when that is tighter; IPOPT at the production tolerance is the
+    reference itself when the tolerances agree, and the production planner itself when that is IPOPT
+    at its own barrier (the paper scenario's, round eleven): each solved once."""
     from cei_sumo.params import DriverParams, override
 
     paper = override(DriverParams(), optimality.production_params("paper")["merge"])
     ref = optimality.ipopt(paper).planner
     assert (ref.solver, ref.mu_strategy, ref.objective_scale, ref.fallback_solver) == ("ipopt", "monotone", 1.0, "none")
-    assert optimality.reference_ipopt(paper)["tol"] == paper.planner.tol == 1e-10
-    assert optimality.same_tol_ipopt(paper) == optimality.reference_ipopt(paper)
+    assert ref == paper.planner  # the paper's drivers plan with that IPOPT
+    assert optimality.reference_ipopt(paper)["tol"] == 1e-10 < paper.planner.tol == 1e-9
+    assert optimality.same_tol_ipopt(paper)["tol"] == 1e-9
+    solvers = optimality._solvers("merge", paper)
+    assert solvers["same tol"] is solvers["production"] is not solvers["reference"]
+    fatrop = override(DriverParams(), {"planner": {"solver": "fatrop", "tol": 1e-10}})
+    assert optimality.same_tol_ipopt(fatrop) == optimality.reference_ipopt(fatrop)
     default = DriverParams()  # the early-stopped IPOPT planner at 1e-4
-    assert optimality.reference_ipopt(default)["tol"] == 1e-8 and optimality.same_tol_ipopt(default)["tol"] == 1e-4
+    assert optimality.reference_ipopt(default)["tol"] == 1e-10 and optimality.same_tol_ipopt(default)["tol"] == 1e-4
 
 
 def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
@@ -156,16 +162,19 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
 
     paper = optimality.production_params("paper")["merge"]["planner"]
     ref = reference_planner(paper)
-    # never looser than the production solver: the paper's fatrop converges to 1e-10, tighter than 1e-8
-    assert ref["solver"] == "ipopt" and ref["tol"] == paper["tol"] == 1e-10 < optimality.REFERENCE_IPOPT["tol"]
-    assert reference_planner({"solver": "ipopt"})["tol"] == optimality.REFERENCE_IPOPT["tol"]  # IPOPT's 1e-4: 1e-8
+    # tighter than the production solver: the paper's IPOPT converges to 1e-9, the reference to 1e-10
+    assert ref["solver"] == "ipopt" and ref["tol"] == optimality.REFERENCE_IPOPT["tol"] == 1e-10 < paper["tol"]
+    assert reference_planner({"solver": "ipopt"})["tol"] == 1e-10  # IPOPT's 1e-4: the reference's 1e-10
+    assert reference_planner({"solver": "fatrop", "tol": 1e-12})["tol"] == 1e-12  # never looser than production
     assert ref["early_stop"] is False and ref["unconverged_fallback"] is False and ref["objective_scale"] == 1.0
-    assert ref["mu_init"] == SOLVER_DEFAULTS["ipopt"]["mu_init"] != paper["mu_init"]  # IPOPT's own barrier start
+    assert ref["mu_init"] == SOLVER_DEFAULTS["ipopt"]["mu_init"]  # IPOPT's own barrier start
     assert ref["mu_strategy"] == "monotone" != DriverParams().planner.mu_strategy  # and its own barrier update
-    assert ref["fallback_solver"] == "none" != paper["fallback_solver"]  # IPOPT alone, not fatrop-then-IPOPT
-    assert all(ref[k] == paper[k] for k in paper if k not in ("solver", "tol", "objective_scale", "early_stop",
-                                                              "unconverged_fallback", "mu_init", "mu_strategy",
-                                                              "fallback_solver"))
+    assert ref["fallback_solver"] == "none"  # IPOPT alone
+    assert all(ref[k] == paper[k] for k in paper if k != "tol")  # the paper's drivers are that IPOPT
+    fatrop = {"solver": "fatrop", "tol": 1e-10, "mu_init": 1e-3, "objective_scale": 1e-2, "fallback_solver": "ipopt"}
+    assert {k: reference_planner(fatrop)[k] for k in fatrop} == {
+        "solver": "ipopt", "tol": 1e-10, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"], "objective_scale": 1.0,
+        "fallback_solver": "none"}
     planner = override(DriverParams(is_merging=True), {"planner": ref}).planner
     assert planner.solver == "ipopt" and planner.early_stop is False and planner.max_iter == paper["max_iter"]
 
@@ -202,13 +211,13 @@ def test_another_scenario_gives_its_runs_and_its_drivers(tmp_path):
     from cei_sumo.resources import scenario_path
 
     text = scenario_path("paper").read_text()
-    assert text.count("objective_scale = 1e-2") == 2
+    assert text.count("tol = 1e-9,") == 2
     variant = tmp_path / "variant.toml"
-    variant.write_text(text.replace("objective_scale = 1e-2", "objective_scale = 1e-1"))
+    variant.write_text(text.replace("tol = 1e-9,", "tol = 1e-8,"))
     roles = optimality.production_params("paper", str(variant))
-    assert {role: roles[role]["planner"]["objective_scale"] for role in ("merge", "through")} == {"merge": 0.1, "through": 0.1}
+    assert {role: roles[role]["planner"]["tol"] for role in ("merge", "through")} == {"merge": 1e-8, "through": 1e-8}
     runs = optimality.paper_runs([40.0], [20.0], roles, scenario=str(variant))
     paper = optimality.paper_runs([40.0], [20.0])
     assert [(rep, run_id, c.seed, c.rho_merge) for rep, run_id, c in runs] == [
         (rep, run_id, c.seed, c.rho_merge) for rep, run_id, c in paper]
-    assert dict(dict(runs[0][2].merge_params)["planner"])["objective_scale"] == 0.1
+    assert dict(dict(runs[0][2].merge_params)["planner"])["tol"] == 1e-8

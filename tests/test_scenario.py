@@ -96,22 +96,27 @@ def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
                 pp.unconverged_fallback, pp.objective_scale) == ("fatrop", 0.6, 300, 100, 20, 1e-4, True, 1.0)
 
 
-def test_paper_scenario_drivers_plan_converged_optima_with_every_fatrop_and_noise_setting_pinned():
-    from cei_sumo.params import SOLVER_DEFAULTS, DriverParams
+def test_paper_scenario_drivers_plan_converged_optima_with_ipopt_at_its_own_barrier_and_the_ou_noise():
+    from cei_sumo.params import IPOPT_NLP, DriverParams
     from cei_sumo.params import thaw
+    from cei_sumo import optimality
 
     paper = load_scenario(SCENARIOS / "paper.toml")
     for role in ("merge", "through"):
         table = thaw(getattr(paper.runs[0].config, f"{role}_params"))["planner"]
         # pinned in the file, so that the committed batch does not move with the solver's defaults
-        assert {k: table[k] for k in SOLVER_DEFAULTS["fatrop"]} == SOLVER_DEFAULTS["fatrop"]
+        assert (table["solver"], table["mu_strategy"], table["tol"], table["early_stop"]) == ("ipopt", "monotone", 1e-9, False)
+        assert (table["first_max_iter"], table["max_iter"], table["retry_max_iter"]) == (300, 200, 300)
         pp = paper.runs[0].config.driver_params(role).planner
-        assert (pp.solver, pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.reconsider_on_risk,
-                pp.retry_delay_s, pp.fallback_solver) == ("fatrop", False, 0.6, True, True, 0.1, "ipopt")
+        # IPOPT at its own barrier (the optimality reference's solver), a notch looser than the reference
+        assert all(getattr(pp, k) == v for k, v in IPOPT_NLP.items())
+        assert pp.tol > optimality.reference_tol(pp.tol) == optimality.REFERENCE_IPOPT["tol"]
+        assert (pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.reconsider_on_risk,
+                pp.retry_delay_s) == (False, 0.6, True, True, 0.1)
         comm = paper.runs[0].config.driver_params(role).communication
         assert (comm.noise, comm.ou_reversion_per_s, comm.alpha_v, comm.alpha_a) == ("ou", 0.5, 0.3, 0.1)
     # the single runs and the plugin keep the early-stopped IPOPT planner and the printed Wiener noise
-    assert DriverParams().planner.solver == "ipopt"
+    assert DriverParams().planner.solver == "ipopt" and DriverParams().planner.early_stop is True
     assert DriverParams().communication.noise == "wiener"
 
 

@@ -155,15 +155,21 @@ def test_ipopts_barrier_update_is_a_planner_parameter(reference):
         override(MERGE, {"planner": {"mu_strategy": "probing"}}, "merge.cei")
 
 
+ROUND_NINE_FATROP = {"solver": "fatrop", "first_max_iter": 300, "max_iter": 200, "retry_max_iter": 300, "tol": 1e-10,
+                     "mu_init": 1e-3, "objective_scale": 1e-2, "early_stop": False, "unconverged_fallback": False,
+                     "constraint_fraction": 0.6, "best_of_guesses": True, "reconsider_on_risk": True,
+                     "retry_delay_s": 0.1, "fallback_solver": "ipopt"}
+"""The paper scenario's planner of rounds nine and ten (fatrop, IPOPT after it; round eleven plans with IPOPT)."""
+
+
 def test_ipopt_after_fatrop_re_solves_a_guess_fatrop_does_not_converge_from(reference):
     """``planner.fallback_solver = "ipopt"``: at the paper scenario's fatrop settings, fatrop declares
     the ``ahead`` guess of the 30/30 first plan locally infeasible; IPOPT at its own barrier (same
     tolerance, same cap) converges from it, and that solve is taken, its time and iterations added
     to fatrop's. A guess fatrop converges from is fatrop's alone."""
-    from cei_sumo import optimality
 
-    paper = override(MERGE, {"planner": optimality.production_params("paper")["merge"]["planner"]})
-    assert paper.planner.fallback_solver == "ipopt"  # the paper scenario's drivers (round nine)
+    paper = override(MERGE, {"planner": ROUND_NINE_FATROP})
+    assert paper.planner.fallback_solver == "ipopt"  # the paper scenario's drivers of rounds nine and ten
     p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=30.0, gap_m=30.0)
     states, inputs = reference.unpack(w_ipopt, own)
     alone = StagePlanner(replace(paper, planner=replace(paper.planner, fallback_solver="none")))
