@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
                         "fatrop with its defaults)")
     o.set_defaults(func=_bench_optimality)
     c = sub.add_parser("closed-loop", help="the paper scenario's runs with its drivers and with the reference planner")
-    c.add_argument("--seeds", type=int, default=10, help="repetitions per condition (default 10: 90 runs, about 20 minutes on 2 idle cores with the paper scenario's drivers)")
+    c.add_argument("--seeds", type=int, default=10, help="repetitions per condition (default 10: 90 runs, about 16 minutes on 2 idle cores with the paper scenario's drivers)")
     c.add_argument("--scenario", default="paper", help="scenario name or file (default: the packaged paper scenario)")
     c.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     c.set_defaults(func=_bench_closed_loop)

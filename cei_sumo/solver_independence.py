@@ -11,11 +11,11 @@ outcome* when the same vehicle goes first and the headways at the crossing are w
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-Measured with the paper scenario's drivers (round nine: fatrop, IPOPT re-solving the guesses it
-does not converge from) on 2 idle cores: ``--seeds 10`` (90 pairs) took 20 minutes; a production
-run took 2.1-58.2 s, a reference run 2.3-38.3 s. Result: the same outcome in 83 of 90 (round
-seven's drivers, fatrop alone: 74; round six's adaptive-barrier reference at 1e-8: 45 of 90 with
-round six's drivers).
+Measured with the paper scenario's drivers (round eleven: IPOPT at its own barrier, ``tol`` 1e-9,
+so the reference differs only in its tolerance, 1e-10) on 2 idle cores: ``--seeds 10`` (90 pairs)
+took 16 minutes (917 s of production runs, 971 s of reference runs). Result: the same outcome in 81
+of 90 (round nine's fatrop-then-IPOPT drivers: 83; round seven's, fatrop alone: 74; round six's
+adaptive-barrier reference at 1e-8: 45 of 90 with round six's drivers).
 """
 
 from __future__ import annotations
