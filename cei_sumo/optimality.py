@@ -190,8 +190,8 @@ def production_params(solver: str, scenario: str = "paper") -> dict:
     """Each role's driver parameter overrides (tables, as in a scenario) of a production planner.
 
     ``paper``: the drivers of ``scenario`` (default: the packaged paper scenario,
-    ``scenarios/paper.toml``, whatever planner it sets; since round four converged fatrop
-    drivers); ``fatrop``: fatrop with its defaults; ``ipopt``: the default planner (IPOPT with its
+    ``scenarios/paper.toml``, whatever planner it sets; since round four converged drivers, since
+    round eleven IPOPT at its own barrier); ``fatrop``: fatrop with its defaults; ``ipopt``: the default planner (IPOPT with its
     early stop)."""
     if solver == "paper":
         from .scenario import load_scenario
@@ -258,7 +258,8 @@ SOLVER_NAMES = ("production", "reference", "same tol")
 
 def _solvers(role: str, params) -> dict:
     """The driver of ``params`` and its three planners: production (the driver's own), the tight
-    reference and IPOPT at the production tolerance (the reference itself when that is the same).
+    reference and IPOPT at the production tolerance (the reference itself when that is the same,
+    the production planner itself when that is IPOPT at its own barrier without an early stop).
 
     The NLP does not depend on the risk threshold ``rho`` (:meth:`.model.planner.Planner.shared`),
     which the paper scenario draws per run: the planners are built once for all thresholds, and
@@ -289,16 +290,14 @@ def _solvers(role: str, params) -> dict:
 
 
 def _resolve_all(rec: dict) -> tuple:
-    """One record re-solved by the three solvers (:data:`SOLVER_NAMES`), each from the same guesses."""
+    """One record re-solved by the three solvers (:data:`SOLVER_NAMES`), each from the same guesses;
+    a solver that is one of those before it (:func:`_solvers`) takes that one's result."""
     solvers = _solvers(rec["role"], rec["params"])
     out: dict = {}
     for name in SOLVER_NAMES:
-        if name == "same tol" and solvers[name] is solvers["reference"]:
-            out[name] = out["reference"]
-        elif name == "same tol" and solvers[name] is solvers["production"]:
-            out[name] = out["production"]
-        else:
-            out[name] = resolve(rec, solvers["driver"], solvers[name], None if name == "production" else REFERENCE_MAX_ITER)
+        twin = next((n for n in out if solvers[n] is solvers[name]), None)
+        out[name] = out[twin] if twin else resolve(rec, solvers["driver"], solvers[name],
+                                                   None if name == "production" else REFERENCE_MAX_ITER)
     return tuple(out[name] for name in SOLVER_NAMES)
 
 

@@ -221,3 +221,13 @@ def test_another_scenario_gives_its_runs_and_its_drivers(tmp_path):
     assert [(rep, run_id, c.seed, c.rho_merge) for rep, run_id, c in runs] == [
         (rep, run_id, c.seed, c.rho_merge) for rep, run_id, c in paper]
     assert dict(dict(runs[0][2].merge_params)["planner"])["tol"] == 1e-8
+
+
+def test_a_solver_that_is_another_takes_its_result_and_a_distinct_one_is_solved():
+    """``_resolve_all``: for the paper's drivers (IPOPT at its own barrier) "same tol" is the
+    production planner, so it takes production's result; the reference is solved on its own."""
+    _, run_id, config = optimality.paper_runs([30.0], [30.0], optimality.production_params("paper"), max_time_s=0.1)[0]
+    rec = next(r for r in optimality._record_run((run_id, config)) if r["role"] == "through")
+    prod, ref, same = optimality._resolve_all(rec)
+    assert same is prod and ref is not prod
+    assert prod.accepted == rec["accepted"] and ref.accepted and ref.iterations > 0

@@ -163,11 +163,10 @@ ROUND_NINE_FATROP = {"solver": "fatrop", "first_max_iter": 300, "max_iter": 200,
 
 
 def test_ipopt_after_fatrop_re_solves_a_guess_fatrop_does_not_converge_from(reference):
-    """``planner.fallback_solver = "ipopt"``: at the paper scenario's fatrop settings, fatrop declares
-    the ``ahead`` guess of the 30/30 first plan locally infeasible; IPOPT at its own barrier (same
-    tolerance, same cap) converges from it, and that solve is taken, its time and iterations added
-    to fatrop's. A guess fatrop converges from is fatrop's alone."""
-
+    """``planner.fallback_solver = "ipopt"``: at the paper scenario's fatrop settings of rounds nine
+    and ten, fatrop declares the ``ahead`` guess of the 30/30 first plan locally infeasible; IPOPT at
+    its own barrier (same tolerance, same cap) converges from it, and that solve is taken, its time
+    and iterations added to fatrop's. A guess fatrop converges from is fatrop's alone."""
     paper = override(MERGE, {"planner": ROUND_NINE_FATROP})
     assert paper.planner.fallback_solver == "ipopt"  # the paper scenario's drivers of rounds nine and ten
     p, own, w_ipopt = paper_merge_problem(reference, MERGE, dv_kmh=30.0, gap_m=30.0)
