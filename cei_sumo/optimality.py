@@ -8,12 +8,12 @@ Each recorded replan is then re-solved, from the same initial guesses and with t
 own acceptance and pick rule (:meth:`.model.driver.CEIDriver.pick`), by three solvers:
 
 - ``production``: the shipped planner;
-- ``reference``: IPOPT converged tightly (``tol`` 1e-10, or the production solver's when that is
-  tighter; no acceptable-level stop, default scaling, IPOPT's own monotone barrier update, a high
-  iteration cap);
-- ``same tol``: IPOPT converged to the production solver's own tolerance (no early stop), the
-  baseline of the speed-up; the reference itself when the production tolerance is 1e-10 or
-  tighter, and the production solve itself when the production planner is that IPOPT (the paper
+- ``reference``: IPOPT converged tightly (``tol`` 1e-10 and complementarity products below 1e-13,
+  or the production solver's bounds when tighter; no acceptable-level stop, default scaling,
+  IPOPT's own monotone barrier update, a high iteration cap);
+- ``same tol``: IPOPT converged to the production solver's own tolerance and complementarity
+  bound (no early stop), the baseline of the speed-up; the reference itself when both bounds are
+  the reference's or tighter, and the production solve itself when the production planner is that IPOPT (the paper
   scenario's since round eleven: the speed-up is then 1.0 by definition).
 
 The cost gap of a replan that production and reference both accept is
@@ -35,17 +35,21 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .model.planner import CONVERGED_STALL_ITER
 from .params import IPOPT_NLP
 
 REASONS = ("first", "risk", "retry", "plan_end")
 
 REFERENCE_MAX_ITER = 3000
 """Iteration cap of the reference solves (high: a reference solve is not cut short)."""
-REFERENCE_IPOPT = {"tol": 1.0e-10, "acceptable_iter": 0, "nlp_scaling_method": "gradient-based",
-                   "max_iter": REFERENCE_MAX_ITER}
+REFERENCE_IPOPT = {"tol": 1.0e-10, "compl_inf_tol": 1.0e-13, "acceptable_iter": CONVERGED_STALL_ITER,
+                   "nlp_scaling_method": "gradient-based", "max_iter": REFERENCE_MAX_ITER}
 """The tightly converged reference: IPOPT defaults but for the tolerance (1e-10, and never
-looser than the production solver's: :func:`reference_tol`) and no early stop; with
-:data:`IPOPT_NLP`, IPOPT's own barrier."""
+looser than the production solver's: :func:`reference_tol`), the complementarity bound (1e-13,
+never looser than the production solver's ``planner.complementarity_tol``: the barrier is driven
+down until a plan's cost is within about 1e-12 of the optimum, which the 1e-6 floor of the cost
+gap needs; round twelve) and no early stop (IPOPT's acceptable level is converged to ``tol``:
+:data:`.model.planner.CONVERGED_STALL_ITER`); with :data:`IPOPT_NLP`, IPOPT's own barrier."""
 
 
 def reference_tol(production_tol: float) -> float:
@@ -58,9 +62,15 @@ def reference_tol(production_tol: float) -> float:
     return min(REFERENCE_IPOPT["tol"], production_tol)
 
 
+def reference_complementarity_tol(production: float) -> float:
+    """The reference's complementarity bound: 1e-13, or the production solver's when that is tighter."""
+    return min(REFERENCE_IPOPT["compl_inf_tol"], production)
+
+
 def reference_ipopt(params) -> dict:
     """The IPOPT options of the reference for a production planner's ``params``."""
-    return dict(REFERENCE_IPOPT, tol=reference_tol(params.planner.tol))
+    return dict(REFERENCE_IPOPT, tol=reference_tol(params.planner.tol),
+                compl_inf_tol=reference_complementarity_tol(params.planner.complementarity_tol))
 
 
 def ipopt(params):
@@ -69,8 +79,9 @@ def ipopt(params):
 
 
 def same_tol_ipopt(params) -> dict:
-    """IPOPT at the production planner's tolerance, otherwise the reference (no acceptable-level stop)."""
-    return dict(REFERENCE_IPOPT, tol=params.planner.tol)
+    """IPOPT at the production planner's tolerance and complementarity bound, otherwise the
+    reference (no acceptable-level stop)."""
+    return dict(REFERENCE_IPOPT, tol=params.planner.tol, compl_inf_tol=params.planner.complementarity_tol)
 
 
 @dataclass
@@ -273,7 +284,7 @@ def _solvers(role: str, params) -> dict:
         solvers = {"production": production,
                    "reference": Planner(ipopt(params), ipopt_options=reference_ipopt(params))}
         # IPOPT at the production tolerance is the reference itself when the production solver
-        # converges to 1e-10 or tighter, and the production planner itself when that is IPOPT at
+        # converges as tightly (tolerance and complementarity bound), and the production planner itself when that is IPOPT at
         # its own barrier without an early stop (only the cap would differ): then solved once
         same = same_tol_ipopt(params)
         if same == reference_ipopt(params):

@@ -41,7 +41,7 @@ LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
     "PlannerParams": {"horizon_s": POSITIVE, "block_s": POSITIVE, "constraint_fraction": FRACTION,
                       "retry_fraction": FRACTION, "max_iter": (1, math.inf, False),
                       "first_max_iter": (1, math.inf, False), "retry_max_iter": (1, math.inf, False),
-                      "tol": POSITIVE, "objective_scale": POSITIVE, "mu_init": POSITIVE, "unconverged_plan_s": POSITIVE,
+                      "tol": POSITIVE, "complementarity_tol": POSITIVE, "objective_scale": POSITIVE, "mu_init": POSITIVE, "unconverged_plan_s": POSITIVE,
                       "retry_delay_s": NON_NEGATIVE},
     "DriverParams": {"rho": FRACTION, "desired_speed_mps": POSITIVE},
 }
@@ -268,6 +268,18 @@ class PlannerParams(_Checked):
     less wall time."""
     tol: float = None  # type: ignore[assignment]
     """Convergence tolerance of a solve (unset: the solver's; IPOPT's 1e-4)."""
+    complementarity_tol: float = 1.0e-4
+    """IPOPT only: the absolute bound on every complementarity product (slack times multiplier,
+    IPOPT's ``compl_inf_tol``) that a converged solve must also meet (1e-4: IPOPT's default, which
+    ``tol`` then decides). An interior-point plan lies off the optimum by about the barrier
+    parameter times the number of inequalities, and IPOPT lowers its barrier only to about
+    ``min(tol, complementarity_tol) / 11``: at ``tol`` 1e-9 a through driver's cruising plan, whose
+    cost is about 1e-6, ended up to 3e-6 above the optimum (the optimality benchmark's largest gap
+    of round eleven, 1.29 on its 1e-6 floor). 1e-12 takes the barrier below 1e-13 in one or two
+    more iterations (its superlinear decrease), and every such gap falls below 1e-9 (round
+    twelve, analysis/paper_notes.md). Where round-off keeps the products above the bound although
+    the solve converged to ``tol``, IPOPT ends at an acceptable point, which without ``early_stop``
+    is one converged to ``tol`` (its ``acceptable_tol`` is then ``tol``)."""
     objective_scale: float = None  # type: ignore[assignment]
     """Constant factor on eq. (1) inside the solver (unset: the solver's). It changes no optimum
     (the plan's reported cost is unscaled) but the solver's path and what ``tol`` means. IPOPT's

@@ -34,11 +34,13 @@ OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "wall_ti
 
 def reference_planner(planner: dict) -> dict:
     """A scenario's planner table with the optimality benchmark's reference solver (module docstring)."""
-    from .optimality import reference_tol
+    from .optimality import reference_complementarity_tol, reference_tol
     from .params import IPOPT_NLP, DriverParams, override
 
-    tol = override(DriverParams(), {"planner": planner}).planner.tol  # unset: the solver's default
-    return dict(planner, **IPOPT_NLP, tol=reference_tol(tol), early_stop=False, unconverged_fallback=False)
+    production = override(DriverParams(), {"planner": planner}).planner  # unset: the solver's default
+    return dict(planner, **IPOPT_NLP, tol=reference_tol(production.tol),
+                complementarity_tol=reference_complementarity_tol(production.complementarity_tol),
+                early_stop=False, unconverged_fallback=False)
 
 
 def same_outcome(a: dict, b: dict) -> bool:

@@ -336,3 +336,30 @@ def test_early_stop_is_a_planner_parameter_and_off_means_converged_to_tol(merge_
     assert full.status == "Solve_Succeeded", full.status
     assert full.iterations > early.iterations
     assert full.cost < early.cost, (full.cost, early.cost)  # measured: 39.23 against 41.88
+
+
+def test_complementarity_tol_takes_a_cruising_plan_to_its_optimum():
+    """``planner.complementarity_tol``: an interior-point plan lies off the optimum by about the
+    barrier parameter times the number of inequalities, and at ``tol`` 1e-9 IPOPT lowers its barrier
+    only to about 1e-10. A through driver 0.1 m off its lane centre, the merging vehicle 30 m
+    behind, optimally holds its heading at no cost (the reference: ``tol`` 1e-10, complementarity
+    1e-13); at 1e-9 with IPOPT's default complementarity bound its plan costs more than 1e-7 (0.1 on
+    the optimality benchmark's 1e-6 floor; measured 2.2e-7), with 1e-12 less than 1e-12 (measured
+    2e-18), converged to ``tol`` both times."""
+    base = {"tol": 1e-9, "early_stop": False, "mu_strategy": "monotone", "first_max_iter": 3000, "max_iter": 3000}
+    variants = {"default": {}, "tight": {"complementarity_tol": 1e-12},
+                "reference": {"tol": 1e-10, "complementarity_tol": 1e-13}}
+    assert PlannerParams().complementarity_tol == 1e-4  # IPOPT's own compl_inf_tol
+    costs = {}
+    for name, extra in variants.items():
+        params = DriverParams(rho=0.65, planner=PlannerParams(**dict(base, **extra)))
+        planner = Planner(params)
+        own = np.array([0.1, 150.0, ALONG, VD - 0.01])
+        b = belief_of(observation(LW, 120.0, VD - 5.0), params, planner.t_s)
+        p = planner.parameters(own, b.mu_m, b.sigma_m, b.gamma, 0.6 * params.rho, np.zeros(3))
+        sol = planner.solve(p, own, planner.pack(*pursuit_plan(own, 0.0, 0.0, 0.0)), max_iter=3000)
+        assert sol.status == "Solve_Succeeded", (name, sol.status)
+        costs[name] = sol.cost
+    assert costs["reference"] < 1e-12, costs
+    assert costs["default"] - costs["reference"] > 1e-7, costs
+    assert costs["tight"] - costs["reference"] < 1e-12, costs

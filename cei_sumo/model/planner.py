@@ -57,7 +57,17 @@ N_INPUTS = 2
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 """Solver statuses of a converged solve (an optimum of eq. 1 under the risk constraints to the
 solver's tolerance); a solve stopped by its iteration cap, or failed, is not one.
-``Solved_To_Acceptable_Level`` is IPOPT's early stop (the default planner only)."""
+``Solved_To_Acceptable_Level`` is IPOPT's early stop (the default planner only); without the early
+stop it is a solve converged to ``tol`` whose complementarity products round-off kept above
+``planner.complementarity_tol`` (:data:`CONVERGED_STALL_ITER`)."""
+
+CONVERGED_STALL_ITER = 10
+"""Without an early stop (``planner.early_stop`` off, the optimality references): a solve whose
+iterates are converged to ``tol`` (IPOPT's ``acceptable_tol`` is then ``tol``) but whose
+complementarity products round-off keeps above ``planner.complementarity_tol`` (plans whose cost
+is 1e5 or more) ends after this many such iterates (IPOPT's ``acceptable_iter``), converged to
+``tol``, instead of running to its cap. Replaying the optimality benchmark's 400 replans (round
+twelve) with the bound at 1e-12 and no such stop, 8 solves ran to their cap of 1000."""
 
 STATE_HEADING_BOUND_RAD = 0.6
 """Plan headings are kept within this of ``pi/2`` (a lane change needs < 0.15 rad)."""
@@ -267,10 +277,13 @@ class Planner:
         self._cap = IterationCap(self.n_w, self._g_sym.numel(), self._p_sym.numel())
         # IPOPT's own cap is the largest of the per-solve caps; IterationCap sets each solve's.
         common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol,
-                      mu_init=pp.mu_init, mu_strategy=pp.mu_strategy)
-        if not pp.early_stop:
-            common["acceptable_iter"] = 0  # converged to tol only (IPOPT's acceptable level is off at 0)
+                      mu_init=pp.mu_init, mu_strategy=pp.mu_strategy, compl_inf_tol=pp.complementarity_tol)
+        early = pp.early_stop and "acceptable_iter" not in self._ipopt_options
+        if not early:
+            common["acceptable_iter"] = CONVERGED_STALL_ITER
         common.update(self._ipopt_options)
+        if not early:  # IPOPT's acceptable level is then converged to tol (CONVERGED_STALL_ITER)
+            common["acceptable_tol"] = common["tol"]
         opts = {"ipopt": common, "print_time": False, "error_on_fail": False, "iteration_callback": self._cap}
         self._cold = ca.nlpsol("cold", "ipopt", nlp, opts)
         warm_ipopt = dict(common, warm_start_init_point="yes", mu_init=1e-4, warm_start_bound_push=1e-6,
