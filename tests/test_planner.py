@@ -363,3 +363,25 @@ def test_complementarity_tol_takes_a_cruising_plan_to_its_optimum():
     assert costs["reference"] < 1e-12, costs
     assert costs["default"] - costs["reference"] > 1e-7, costs
     assert costs["tight"] - costs["reference"] < 1e-12, costs
+
+
+def test_a_complementarity_bound_round_off_cannot_meet_ends_converged_to_tol():
+    """Without an early stop IPOPT's acceptable level is ``tol`` itself
+    (:data:`~cei_sumo.model.planner.CONVERGED_STALL_ITER`): a bound of 1e-18, which round-off
+    keeps the products above, ends the merging driver's first plan a few iterations after the
+    1e-12 solve converged (measured 138 against 124), at the same optimum, and the solve counts
+    as converged. Without the stall stop (``acceptable_iter`` 0) it ran on to 293 iterations, and
+    8 of the optimality benchmark's recorded replans to their cap of 1000 (round twelve)."""
+    from cei_sumo.model.planner import ACCEPTED_STATUSES, CONVERGED_STALL_ITER
+
+    base = {"tol": 1e-9, "early_stop": False, "mu_strategy": "monotone", "first_max_iter": 3000, "max_iter": 3000}
+    sols = {}
+    for bound in (1e-12, 1e-18):
+        params = DriverParams(rho=0.625, is_merging=True, planner=PlannerParams(**base, complementarity_tol=bound))
+        planner = Planner(params)
+        p, own, w0 = paper_merge_problem(planner, params, dv_kmh=20.0, gap_m=40.0)
+        sols[bound] = planner.solve(p, own, w0, max_iter=3000)
+    met, unmet = sols[1e-12], sols[1e-18]
+    assert met.status == "Solve_Succeeded" and unmet.status == "Solved_To_Acceptable_Level" in ACCEPTED_STATUSES
+    assert met.iterations < unmet.iterations <= met.iterations + 3 * CONVERGED_STALL_ITER, (met.iterations, unmet.iterations)
+    assert abs(unmet.cost - met.cost) <= 1e-9 * abs(met.cost), (met.cost, unmet.cost)
