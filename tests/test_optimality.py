@@ -145,10 +145,21 @@ def test_the_references_are_ipopt_at_its_own_barrier_and_never_looser_than_produ
     assert ref == paper.planner  # the paper's drivers plan with that IPOPT
     assert optimality.reference_ipopt(paper)["tol"] == 1e-10 < paper.planner.tol == 1e-9
     assert optimality.same_tol_ipopt(paper)["tol"] == 1e-9
+    # the complementarity bound likewise: the reference's 1e-13, IPOPT at the production tolerance the production's
+    assert optimality.reference_ipopt(paper)["compl_inf_tol"] == 1e-13 < paper.planner.complementarity_tol == 1e-4
+    assert optimality.same_tol_ipopt(paper)["compl_inf_tol"] == 1e-4
+    from dataclasses import replace
+
+    tight = replace(paper, planner=replace(paper.planner, complementarity_tol=1e-14))
+    assert optimality.reference_ipopt(tight)["compl_inf_tol"] == 1e-14  # never looser than production
+    assert optimality.reference_ipopt(DriverParams())["compl_inf_tol"] == 1e-13  # IPOPT's 1e-4: the reference's
     solvers = optimality._solvers("merge", paper)
     assert solvers["same tol"] is solvers["production"] is not solvers["reference"]
     fatrop = override(DriverParams(), {"planner": {"solver": "fatrop", "tol": 1e-10}})
-    assert optimality.same_tol_ipopt(fatrop) == optimality.reference_ipopt(fatrop)
+    assert optimality.same_tol_ipopt(fatrop)["tol"] == optimality.reference_ipopt(fatrop)["tol"]
+    assert optimality.same_tol_ipopt(fatrop) != optimality.reference_ipopt(fatrop)  # complementarity 1e-4 and 1e-13
+    tight = override(DriverParams(), {"planner": {"solver": "fatrop", "tol": 1e-10, "complementarity_tol": 1e-13}})
+    assert optimality.same_tol_ipopt(tight) == optimality.reference_ipopt(tight)
     default = DriverParams()  # the early-stopped IPOPT planner at 1e-4
     assert optimality.reference_ipopt(default)["tol"] == 1e-10 and optimality.same_tol_ipopt(default)["tol"] == 1e-4
 
@@ -167,10 +178,13 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
     assert reference_planner({"solver": "ipopt"})["tol"] == 1e-10  # IPOPT's 1e-4: the reference's 1e-10
     assert reference_planner({"solver": "fatrop", "tol": 1e-12})["tol"] == 1e-12  # never looser than production
     assert ref["early_stop"] is False and ref["unconverged_fallback"] is False and ref["objective_scale"] == 1.0
+    assert ref["complementarity_tol"] == 1e-13  # the optimality reference's bound (the paper's: IPOPT's 1e-4)
+    assert reference_planner(dict(paper, complementarity_tol=1e-14))["complementarity_tol"] == 1e-14
+    assert reference_planner({"solver": "ipopt"})["complementarity_tol"] == 1e-13
     assert ref["mu_init"] == SOLVER_DEFAULTS["ipopt"]["mu_init"]  # IPOPT's own barrier start
     assert ref["mu_strategy"] == "monotone" != DriverParams().planner.mu_strategy  # and its own barrier update
     assert ref["fallback_solver"] == "none"  # IPOPT alone
-    assert all(ref[k] == paper[k] for k in paper if k != "tol")  # the paper's drivers are that IPOPT
+    assert all(ref[k] == paper[k] for k in paper if k not in ("tol", "complementarity_tol"))  # the paper's drivers are that IPOPT
     fatrop = {"solver": "fatrop", "tol": 1e-10, "mu_init": 1e-3, "objective_scale": 1e-2, "fallback_solver": "ipopt"}
     assert {k: reference_planner(fatrop)[k] for k in fatrop} == {
         "solver": "ipopt", "tol": 1e-10, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"], "objective_scale": 1.0,

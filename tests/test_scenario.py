@@ -111,6 +111,8 @@ def test_paper_scenario_drivers_plan_converged_optima_with_ipopt_at_its_own_barr
         # IPOPT at its own barrier (the optimality reference's solver), a notch looser than the reference
         assert all(getattr(pp, k) == v for k, v in IPOPT_NLP.items())
         assert pp.tol > optimality.reference_tol(pp.tol) == optimality.REFERENCE_IPOPT["tol"]
+        # IPOPT's own complementarity bound (round eleven's batch); the reference's is 1e-13
+        assert pp.complementarity_tol == 1e-4 > optimality.reference_complementarity_tol(pp.complementarity_tol) == 1e-13
         assert (pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.reconsider_on_risk,
                 pp.retry_delay_s) == (False, 0.6, True, True, 0.1)
         comm = paper.runs[0].config.driver_params(role).communication
