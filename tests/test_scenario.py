@@ -376,3 +376,18 @@ def test_parameter_classes_reject_values_outside_their_limits_when_built():
         DriverParams(rho=0.0)
     # the solver's defaults fill unset fields before the check
     assert PlannerParams(solver="fatrop").tol == SOLVER_DEFAULTS["fatrop"]["tol"] == 1e-10
+
+
+def test_paper_tight_is_the_paper_experiment_with_round_twelves_drivers():
+    """``scenarios/paper-tight.toml`` stages round twelve's drivers: the paper scenario's runs (seeds,
+    thresholds) and tables, but the barrier bound (``complementarity_tol`` 1e-12) and caps of 1000."""
+    from cei_sumo.params import thaw
+
+    paper, tight = load_scenario(SCENARIOS / "paper.toml"), load_scenario(SCENARIOS / "paper-tight.toml")
+    assert [(r.run_id, r.config.seed, r.config.rho_merge, r.config.rho_through) for r in tight.runs] == [
+        (r.run_id, r.config.seed, r.config.rho_merge, r.config.rho_through) for r in paper.runs]
+    changed = {"complementarity_tol": 1e-12, "first_max_iter": 1000, "max_iter": 1000, "retry_max_iter": 1000}
+    for role in ("merge", "through"):
+        p, t = (thaw(getattr(s.runs[0].config, f"{role}_params")) for s in (paper, tight))
+        assert t["planner"] == dict(p["planner"], **changed)
+        assert {k: v for k, v in t.items() if k != "planner"} == {k: v for k, v in p.items() if k != "planner"}
