@@ -275,9 +275,9 @@ class PlannerParams(_Checked):
     parameter times the number of inequalities, and IPOPT lowers its barrier only to about
     ``min(tol, complementarity_tol) / 11``: at ``tol`` 1e-9 a through driver's cruising plan, whose
     cost is about 1e-6, ended up to 3e-6 above the optimum (the optimality benchmark's largest gap
-    of round eleven, 1.29 on its 1e-6 floor). 1e-12 takes the barrier below 1e-13 in one or two
-    more iterations (its superlinear decrease), and every such gap falls below 1e-9 (round
-    twelve, analysis/paper_notes.md). Where round-off keeps the products above the bound although
+    of round eleven, 1.29 on its 1e-6 floor). 1e-12 takes the barrier below 1e-13, and every such gap
+    falls below 1e-9, for 14 % more iterations on 100 plan-end replans (a merging first plan: 124
+    instead of 86) (round twelve, analysis/paper_notes.md). Where round-off keeps the products above the bound although
     the solve converged to ``tol``, IPOPT ends at an acceptable point, which without ``early_stop``
     is one converged to ``tol`` (its ``acceptable_tol`` is then ``tol``)."""
     objective_scale: float = None  # type: ignore[assignment]
