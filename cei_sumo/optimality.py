@@ -35,21 +35,20 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .model.planner import CONVERGED_STALL_ITER
 from .params import IPOPT_NLP
 
 REASONS = ("first", "risk", "retry", "plan_end")
 
 REFERENCE_MAX_ITER = 3000
 """Iteration cap of the reference solves (high: a reference solve is not cut short)."""
-REFERENCE_IPOPT = {"tol": 1.0e-10, "compl_inf_tol": 1.0e-13, "acceptable_iter": CONVERGED_STALL_ITER,
-                   "nlp_scaling_method": "gradient-based", "max_iter": REFERENCE_MAX_ITER}
+REFERENCE_IPOPT = {"tol": 1.0e-10, "compl_inf_tol": 1.0e-13, "nlp_scaling_method": "gradient-based",
+                   "max_iter": REFERENCE_MAX_ITER}
 """The tightly converged reference: IPOPT defaults but for the tolerance (1e-10, and never
 looser than the production solver's: :func:`reference_tol`), the complementarity bound (1e-13,
 never looser than the production solver's ``planner.complementarity_tol``: the barrier is driven
 down until a plan's cost is within about 1e-12 of the optimum, which the 1e-6 floor of the cost
-gap needs; round twelve) and no early stop (IPOPT's acceptable level is converged to ``tol``:
-:data:`.model.planner.CONVERGED_STALL_ITER`); with :data:`IPOPT_NLP`, IPOPT's own barrier."""
+gap needs; round twelve); with :data:`IPOPT_NLP`, IPOPT's own barrier and no early stop (IPOPT's
+acceptable level is then converged to ``tol``: :data:`.model.planner.CONVERGED_STALL_ITER`)."""
 
 
 def reference_tol(production_tol: float) -> float:

@@ -228,8 +228,9 @@ when a scenario does not set them (the early-stopped IPOPT planner's, and fatrop
 plans)."""
 
 IPOPT_NLP = {"solver": "ipopt", "objective_scale": 1.0, "mu_init": SOLVER_DEFAULTS["ipopt"]["mu_init"],
-             "mu_strategy": "monotone", "fallback_solver": "none"}
-"""The planner fields that make a planner IPOPT at its own barrier: eq. (1) unscaled (IPOPT scales
+             "mu_strategy": "monotone", "fallback_solver": "none", "early_stop": False}
+"""The planner fields that make a planner IPOPT at its own barrier, converged to ``tol`` (no early
+stop; fatrop has none either): eq. (1) unscaled (IPOPT scales
 the problem itself), IPOPT's own barrier start (a fatrop planner's ``mu_init`` is fatrop's), its
 default monotone update (the default planner's is adaptive; round eight: from the merging drivers'
 first-plan guesses the adaptive update converged in 17 of 36 solves, the monotone one in 31,

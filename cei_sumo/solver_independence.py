@@ -40,7 +40,7 @@ def reference_planner(planner: dict) -> dict:
     production = override(DriverParams(), {"planner": planner}).planner  # unset: the solver's default
     return dict(planner, **IPOPT_NLP, tol=reference_tol(production.tol),
                 complementarity_tol=reference_complementarity_tol(production.complementarity_tol),
-                early_stop=False, unconverged_fallback=False)
+                unconverged_fallback=False)
 
 
 def same_outcome(a: dict, b: dict) -> bool:

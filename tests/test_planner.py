@@ -338,6 +338,11 @@ def test_early_stop_is_a_planner_parameter_and_off_means_converged_to_tol(merge_
     assert full.cost < early.cost, (full.cost, early.cost)  # measured: 39.23 against 41.88
 
 
+CONVERGED_1E_9 = {"tol": 1e-9, "early_stop": False, "mu_strategy": "monotone", "first_max_iter": 3000, "max_iter": 3000}
+"""IPOPT converged to 1e-9 at its own monotone barrier update, caps out of the way (the paper
+scenario's solver, uncapped)."""
+
+
 def test_complementarity_tol_takes_a_cruising_plan_to_its_optimum():
     """``planner.complementarity_tol``: an interior-point plan lies off the optimum by about the
     barrier parameter times the number of inequalities, and at ``tol`` 1e-9 IPOPT lowers its barrier
@@ -346,13 +351,12 @@ def test_complementarity_tol_takes_a_cruising_plan_to_its_optimum():
     1e-13); at 1e-9 with IPOPT's default complementarity bound its plan costs more than 1e-7 (0.1 on
     the optimality benchmark's 1e-6 floor; measured 2.2e-7), with 1e-12 less than 1e-12 (measured
     2e-18), converged to ``tol`` both times."""
-    base = {"tol": 1e-9, "early_stop": False, "mu_strategy": "monotone", "first_max_iter": 3000, "max_iter": 3000}
     variants = {"default": {}, "tight": {"complementarity_tol": 1e-12},
                 "reference": {"tol": 1e-10, "complementarity_tol": 1e-13}}
     assert PlannerParams().complementarity_tol == 1e-4  # IPOPT's own compl_inf_tol
     costs = {}
     for name, extra in variants.items():
-        params = DriverParams(rho=0.65, planner=PlannerParams(**dict(base, **extra)))
+        params = DriverParams(rho=0.65, planner=PlannerParams(**dict(CONVERGED_1E_9, **extra)))
         planner = Planner(params)
         own = np.array([0.1, 150.0, ALONG, VD - 0.01])
         b = belief_of(observation(LW, 120.0, VD - 5.0), params, planner.t_s)
@@ -374,10 +378,9 @@ def test_a_complementarity_bound_round_off_cannot_meet_ends_converged_to_tol():
     8 of the optimality benchmark's recorded replans to their cap of 1000 (round twelve)."""
     from cei_sumo.model.planner import ACCEPTED_STATUSES, CONVERGED_STALL_ITER
 
-    base = {"tol": 1e-9, "early_stop": False, "mu_strategy": "monotone", "first_max_iter": 3000, "max_iter": 3000}
     sols = {}
     for bound in (1e-12, 1e-18):
-        params = DriverParams(rho=0.625, is_merging=True, planner=PlannerParams(**base, complementarity_tol=bound))
+        params = DriverParams(rho=0.625, is_merging=True, planner=PlannerParams(**CONVERGED_1E_9, complementarity_tol=bound))
         planner = Planner(params)
         p, own, w0 = paper_merge_problem(planner, params, dv_kmh=20.0, gap_m=40.0)
         sols[bound] = planner.solve(p, own, w0, max_iter=3000)

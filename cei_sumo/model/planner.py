@@ -278,11 +278,10 @@ class Planner:
         # IPOPT's own cap is the largest of the per-solve caps; IterationCap sets each solve's.
         common = dict(_BASE_IPOPT, max_iter=max(pp.max_iter, pp.first_max_iter, pp.retry_max_iter), tol=pp.tol,
                       mu_init=pp.mu_init, mu_strategy=pp.mu_strategy, compl_inf_tol=pp.complementarity_tol)
-        early = pp.early_stop and "acceptable_iter" not in self._ipopt_options
-        if not early:
+        if not pp.early_stop:
             common["acceptable_iter"] = CONVERGED_STALL_ITER
         common.update(self._ipopt_options)
-        if not early:  # IPOPT's acceptable level is then converged to tol (CONVERGED_STALL_ITER)
+        if not pp.early_stop:  # IPOPT's acceptable level is then converged to tol (CONVERGED_STALL_ITER)
             common["acceptable_tol"] = common["tol"]
         opts = {"ipopt": common, "print_time": False, "error_on_fail": False, "iteration_callback": self._cap}
         self._cold = ca.nlpsol("cold", "ipopt", nlp, opts)
