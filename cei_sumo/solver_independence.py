@@ -4,18 +4,22 @@ The paper scenario's runs (``scenarios/paper.toml``, its seeds and risk threshol
 conditions, the first ``--seeds`` repetitions of each, are run twice: with the scenario's own
 drivers (production) and with the same drivers whose planner is the optimality benchmark's
 reference (:data:`cei_sumo.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-10 or the
-scenario's tolerance when that is tighter, no acceptable-level stop, IPOPT's own gradient-based
+scenario's tolerance when that is tighter, complementarity products below 1e-13 or the scenario's
+bound when that is tighter, no acceptable-level stop, IPOPT's own gradient-based
 scaling and monotone barrier update, eq. 1 unscaled, no unconverged fallback; the caps, the
 guesses and the pick rule are the scenario's). A run has the *same
 outcome* when the same vehicle goes first and the headways at the crossing are within 1 m
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-Measured with the paper scenario's drivers (round eleven: IPOPT at its own barrier, ``tol`` 1e-9,
-so the reference differs only in its tolerance, 1e-10) on 2 idle cores: ``--seeds 10`` (90 pairs)
-took 16 minutes (917 s of production runs, 971 s of reference runs). Result: the same outcome in 81
-of 90 (round nine's fatrop-then-IPOPT drivers: 83; round seven's, fatrop alone: 74; round six's
-adaptive-barrier reference at 1e-8: 45 of 90 with round six's drivers).
+Measured with the paper scenario's drivers (round twelve: IPOPT at its own barrier, ``tol`` 1e-9
+and complementarity products below 1e-12, caps of 1000, so the reference differs only in its
+tolerance, 1e-10, and its bound, 1e-13): ``--seeds 10`` (90 pairs) took 47 minutes on the 2 cores,
+partly beside a test run (2427 s of production runs, 3109 s of reference runs). Result: the same
+outcome in 86 of 90 (96 %), the same vehicle first in 89 (round eleven's drivers, at IPOPT's own
+bound and caps of 300/200/300: 81 of 90; round nine's fatrop-then-IPOPT drivers: 83; round
+seven's, fatrop alone: 74; round six's adaptive-barrier reference at 1e-8: 45 of 90 with round
+six's drivers).
 """
 
 from __future__ import annotations

@@ -31,6 +31,9 @@ from test_planner import LW, MERGE, N, PURSUIT, VD, VEH, paper_merge_problem
 FATROP = replace(MERGE, planner=replace(MERGE.planner, solver="fatrop", early_stop=False, first_max_iter=300, max_iter=100))
 """fatrop converges (no early stop) in 50-150 iterations from the tactical guesses: higher caps."""
 
+CONVERGED = replace(MERGE, planner=replace(MERGE.planner, early_stop=False))
+"""The merging driver without IPOPT's early stop: with :data:`REFERENCE_IPOPT`, the tight reference."""
+
 
 @pytest.fixture(scope="module")
 def stage() -> StagePlanner:
@@ -39,7 +42,7 @@ def stage() -> StagePlanner:
 
 @pytest.fixture(scope="module")
 def reference() -> Planner:
-    return Planner(MERGE, ipopt_options=REFERENCE_IPOPT)
+    return Planner(CONVERGED, ipopt_options=REFERENCE_IPOPT)
 
 
 def test_same_cost_and_risk_rows_as_the_ipopt_nlp_and_dynamics_rows_vanish(stage, reference):
@@ -73,7 +76,7 @@ def test_same_cost_and_risk_rows_as_the_ipopt_nlp_and_dynamics_rows_vanish(stage
 def test_the_acceleration_weight_adds_its_term_to_both_nlps(reference):
     """``weights.accel`` (not in eq. 1, off by default) adds ``h * w * sum(a^2)`` to the cost."""
     w = 0.7
-    params = replace(MERGE, planner=replace(MERGE.planner, weights=replace(MERGE.planner.weights, accel=w)))
+    params = replace(CONVERGED, planner=replace(CONVERGED.planner, weights=replace(MERGE.planner.weights, accel=w)))
     p, own, _ = paper_merge_problem(reference, MERGE)
     states, inputs = vehicle.rollout(own, N, 0.6, 0.0, 0.0, VEH, PURSUIT)
     states, inputs = states[0], inputs[0]
@@ -144,7 +147,7 @@ def test_ipopts_barrier_update_is_a_planner_parameter(reference):
     adaptive one of the default planner, to the same optimum; another value is refused."""
     p, own, w = paper_merge_problem(reference, MERGE, dv_kmh=40.0, gap_m=40.0)
     adaptive = reference.solve(p, own, w, max_iter=3000)
-    monotone = Planner(replace(MERGE, planner=replace(MERGE.planner, mu_strategy="monotone")),
+    monotone = Planner(replace(CONVERGED, planner=replace(CONVERGED.planner, mu_strategy="monotone")),
                        ipopt_options=REFERENCE_IPOPT).solve(p, own, w, max_iter=3000)
     assert adaptive.status == monotone.status == "Solve_Succeeded"
     assert adaptive.iterations != monotone.iterations

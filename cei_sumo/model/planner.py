@@ -205,7 +205,9 @@ class Planner:
         """``n_others``: number of other-vehicle slots ``K`` of the NLP (fixed when it is built).
 
         ``ipopt_options`` override the production IPOPT options (the optimality benchmark's
-        reference solvers); drivers never pass them.
+        reference solvers); drivers never pass them. Whether a solve stops early is
+        ``planner.early_stop``'s alone (the references' :data:`~cei_sumo.params.IPOPT_NLP` turns
+        it off).
 
         ``K = 1`` is the paper's two-driver problem, unchanged. With ``K > 1`` every extra slot
         adds its own belief parameters (``mu``, ``sigma``, two lane weights, after the
