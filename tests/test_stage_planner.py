@@ -76,7 +76,7 @@ def test_same_cost_and_risk_rows_as_the_ipopt_nlp_and_dynamics_rows_vanish(stage
 def test_the_acceleration_weight_adds_its_term_to_both_nlps(reference):
     """``weights.accel`` (not in eq. 1, off by default) adds ``h * w * sum(a^2)`` to the cost."""
     w = 0.7
-    params = replace(CONVERGED, planner=replace(CONVERGED.planner, weights=replace(MERGE.planner.weights, accel=w)))
+    params = replace(CONVERGED, planner=replace(CONVERGED.planner, weights=replace(CONVERGED.planner.weights, accel=w)))
     p, own, _ = paper_merge_problem(reference, MERGE)
     states, inputs = vehicle.rollout(own, N, 0.6, 0.0, 0.0, VEH, PURSUIT)
     states, inputs = states[0], inputs[0]
