@@ -12,8 +12,8 @@ outcome* when the same vehicle goes first and the headways at the crossing are w
 (issue 14: in at least 95 % of runs). It ends with one line:
 ``closed loop: N runs; same outcome in K (P %); merged first: production A, reference B``.
 
-Measured with round twelve's drivers (``--scenario paper-tight``: IPOPT at its own barrier, ``tol``
-1e-9 and complementarity products below 1e-12, caps of 1000, so the reference differs only in its
+Measured with the paper scenario's drivers (round twelve: IPOPT at its own barrier, ``tol`` 1e-9
+and complementarity products below 1e-12, caps of 1000, so the reference differs only in its
 tolerance, 1e-10, and its bound, 1e-13): ``--seeds 10`` (90 pairs) took 47 minutes on the 2 cores,
 partly beside a test run (2427 s of production runs, 3109 s of reference runs). Result: the same
 outcome in 86 of 90 (96 %), the same vehicle first in 89 (round eleven's drivers, at IPOPT's own

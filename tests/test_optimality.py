@@ -146,8 +146,8 @@ def test_the_references_are_ipopt_at_its_own_barrier_and_never_looser_than_produ
     assert optimality.reference_ipopt(paper)["tol"] == 1e-10 < paper.planner.tol == 1e-9
     assert optimality.same_tol_ipopt(paper)["tol"] == 1e-9
     # the complementarity bound likewise: the reference's 1e-13, IPOPT at the production tolerance the production's
-    assert optimality.reference_ipopt(paper)["compl_inf_tol"] == 1e-13 < paper.planner.complementarity_tol == 1e-4
-    assert optimality.same_tol_ipopt(paper)["compl_inf_tol"] == 1e-4
+    assert optimality.reference_ipopt(paper)["compl_inf_tol"] == 1e-13 < paper.planner.complementarity_tol == 1e-12
+    assert optimality.same_tol_ipopt(paper)["compl_inf_tol"] == 1e-12
     from dataclasses import replace
 
     tight = replace(paper, planner=replace(paper.planner, complementarity_tol=1e-14))
@@ -179,7 +179,7 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
     assert reference_planner({"solver": "ipopt"})["tol"] == 1e-10  # IPOPT's 1e-4: the reference's 1e-10
     assert reference_planner({"solver": "fatrop", "tol": 1e-12})["tol"] == 1e-12  # never looser than production
     assert ref["early_stop"] is False and ref["unconverged_fallback"] is False and ref["objective_scale"] == 1.0
-    assert ref["complementarity_tol"] == 1e-13  # the optimality reference's bound (the paper's: IPOPT's 1e-4)
+    assert ref["complementarity_tol"] == 1e-13  # the optimality reference's bound (the paper's drivers': 1e-12)
     assert reference_planner(dict(paper, complementarity_tol=1e-14))["complementarity_tol"] == 1e-14
     assert reference_planner({"solver": "ipopt"})["complementarity_tol"] == 1e-13
     assert ref["mu_init"] == SOLVER_DEFAULTS["ipopt"]["mu_init"]  # IPOPT's own barrier start

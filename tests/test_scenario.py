@@ -106,13 +106,14 @@ def test_paper_scenario_drivers_plan_converged_optima_with_ipopt_at_its_own_barr
         table = thaw(getattr(paper.runs[0].config, f"{role}_params"))["planner"]
         # pinned in the file, so that the committed batch does not move with the solver's defaults
         assert (table["solver"], table["mu_strategy"], table["tol"], table["early_stop"]) == ("ipopt", "monotone", 1e-9, False)
-        assert (table["first_max_iter"], table["max_iter"], table["retry_max_iter"]) == (300, 200, 300)
+        assert (table["first_max_iter"], table["max_iter"], table["retry_max_iter"]) == (1000, 1000, 1000)
         pp = paper.runs[0].config.driver_params(role).planner
         # IPOPT at its own barrier (the optimality reference's solver), a notch looser than the reference
         assert all(getattr(pp, k) == v for k, v in IPOPT_NLP.items())
         assert pp.tol > optimality.reference_tol(pp.tol) == optimality.REFERENCE_IPOPT["tol"]
-        # IPOPT's own complementarity bound (round eleven's batch); the reference's is 1e-13
-        assert pp.complementarity_tol == 1e-4 > optimality.reference_complementarity_tol(pp.complementarity_tol) == 1e-13
+        # the barrier driven to the cost's precision (round twelve); the reference's bound is 1e-13
+        assert table["complementarity_tol"] == pp.complementarity_tol == 1e-12
+        assert optimality.reference_complementarity_tol(pp.complementarity_tol) == 1e-13
         assert (pp.unconverged_fallback, pp.constraint_fraction, pp.best_of_guesses, pp.reconsider_on_risk,
                 pp.retry_delay_s) == (False, 0.6, True, True, 0.1)
         comm = paper.runs[0].config.driver_params(role).communication
@@ -377,17 +378,3 @@ def test_parameter_classes_reject_values_outside_their_limits_when_built():
     # the solver's defaults fill unset fields before the check
     assert PlannerParams(solver="fatrop").tol == SOLVER_DEFAULTS["fatrop"]["tol"] == 1e-10
 
-
-def test_paper_tight_is_the_paper_experiment_with_round_twelves_drivers():
-    """``scenarios/paper-tight.toml`` stages round twelve's drivers: the paper scenario's runs (seeds,
-    thresholds) and tables, but the barrier bound (``complementarity_tol`` 1e-12) and caps of 1000."""
-    from cei_sumo.params import thaw
-
-    paper, tight = load_scenario(SCENARIOS / "paper.toml"), load_scenario(SCENARIOS / "paper-tight.toml")
-    assert [(r.run_id, r.config.seed, r.config.rho_merge, r.config.rho_through) for r in tight.runs] == [
-        (r.run_id, r.config.seed, r.config.rho_merge, r.config.rho_through) for r in paper.runs]
-    changed = {"complementarity_tol": 1e-12, "first_max_iter": 1000, "max_iter": 1000, "retry_max_iter": 1000}
-    for role in ("merge", "through"):
-        p, t = (thaw(getattr(s.runs[0].config, f"{role}_params")) for s in (paper, tight))
-        assert t["planner"] == dict(p["planner"], **changed)
-        assert {k: v for k, v in t.items() if k != "planner"} == {k: v for k, v in p.items() if k != "planner"}
