@@ -14,8 +14,8 @@ outcome* when the same vehicle goes first and the headways at the crossing are w
 
 Measured with the paper scenario's drivers (round twelve: IPOPT at its own barrier, ``tol`` 1e-9
 and complementarity products below 1e-12, caps of 1000, so the reference differs only in its
-tolerance, 1e-10, and its bound, 1e-13): ``--seeds 10`` (90 pairs) took 47 minutes on the 2 cores,
-partly beside a test run (2427 s of production runs, 3109 s of reference runs). Result: the same
+tolerance, 1e-10, and its bound, 1e-13): ``--seeds 10`` (90 pairs) took 39 minutes on 2 otherwise
+idle cores (2000 s of production runs, 2619 s of reference runs). Result: the same
 outcome in 86 of 90 (96 %), the same vehicle first in 89 (round eleven's drivers, at IPOPT's own
 bound and caps of 300/200/300: 81 of 90; round nine's fatrop-then-IPOPT drivers: 83; round
 seven's, fatrop alone: 74; round six's adaptive-barrier reference at 1e-8: 45 of 90 with round
