@@ -17,8 +17,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from cei_sumo.batch import run_batch
-from cei_sumo.scenario import load_scenario
+from cei_sumo.runs.batch import run_batch
+from cei_sumo.runs.scenario import load_scenario
 
 
 def bench(scenario_path: str, workers_list: list[int], limit: int | None, engine: str = "processes") -> list[dict]:

@@ -1,6 +1,6 @@
 """The report of batch results, as a script: ``python analysis/report.py DIR [DIR ...] [--out OUT]``.
 
-A thin entry point: the code is the installed package :mod:`cei_sumo.report` (so that
+A thin entry point: the code is the installed package :mod:`cei_sumo.analysis.report` (so that
 ``cei-sumo report`` works after ``pip install -e .``); this is the same as ``cei-sumo report``.
 """
 

@@ -13,9 +13,9 @@ from pathlib import Path
 
 EXIT_BAD_INPUT = 2
 LANECHANGE_DURATION_S = 0.0
-"""Default of ``run --lanechange-duration`` (= :data:`cei_sumo.sumo.baseline.LANECHANGE_DURATION_S`), s."""
+"""Default of ``run --lanechange-duration`` (= :data:`cei_sumo.control.baseline.LANECHANGE_DURATION_S`), s."""
 LATERAL_RESOLUTION_M = 0.8
-"""Default of ``run --lateral-resolution`` (= :data:`cei_sumo.sumo.baseline.LATERAL_RESOLUTION_M`), m."""
+"""Default of ``run --lateral-resolution`` (= :data:`cei_sumo.control.baseline.LATERAL_RESOLUTION_M`), m."""
 RUN_OPTION_OF_FIELD = {
     "gap_m": "--gap",
     "dv_kmh": "--dv",
@@ -27,7 +27,7 @@ RUN_OPTION_OF_FIELD = {
     "sumo_lanechange_duration_s": "--lanechange-duration",
     "sumo_lateral_resolution_m": "--lateral-resolution",
 }
-"""The ``run`` option of each :class:`~cei_sumo.simulation.RunConfig` field it sets."""
+"""The ``run`` option of each :class:`~cei_sumo.runs.simulation.RunConfig` field it sets."""
 
 
 class InputError(Exception):
@@ -35,7 +35,7 @@ class InputError(Exception):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .simulation import RunConfig, describe, run
+    from .runs.simulation import RunConfig, describe, run
 
     if args.network is not None:
         from .resources import network_path, packaged_networks
@@ -129,7 +129,7 @@ def _controllers(args: argparse.Namespace) -> tuple[dict[str, str], dict[str, st
     it for one role. Returns ``({role: controller}, {RunConfig field: option})``; raises
     :class:`InputError` naming the option of an unknown controller.
     """
-    from .simulation import CONTROLLERS
+    from .runs.simulation import CONTROLLERS
 
     controllers, options = {}, {}
     for role in ("merge", "through"):
@@ -155,7 +155,7 @@ def _net_build(args: argparse.Namespace) -> int:
 
 def _traffic(args: argparse.Namespace) -> int:
     from .resources import scenario_path
-    from .traffic import describe, load_traffic, run_sumocfg, run_traffic
+    from .runs.traffic import describe, load_traffic, run_sumocfg, run_traffic
 
     if (args.scenario is None) == (args.sumocfg is None):
         raise InputError("traffic: expected a traffic scenario file or --sumocfg FILE (one of them)")
@@ -181,7 +181,7 @@ def _traffic(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from .replay import load_run, replay
+    from .runs.replay import load_run, replay
 
     gui = args.gui or args.record is not None
     view = _view_options(args)
@@ -195,7 +195,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _animate(args: argparse.Namespace) -> int:
-    from .animate import animate
+    from .analysis.animate import animate
 
     n = animate(args.frames, args.out, fps=args.fps, width=args.width or None)
     size = Path(args.out).stat().st_size
@@ -204,7 +204,7 @@ def _animate(args: argparse.Namespace) -> int:
 
 
 def _batch(args: argparse.Namespace) -> int:
-    from .batch import main as batch_main
+    from .runs.batch import main as batch_main
 
     return batch_main(args)
 
@@ -221,7 +221,7 @@ def _report(args: argparse.Namespace) -> int:
         import statsmodels  # noqa: F401
     except ImportError as exc:
         raise InputError(f"cei-sumo report needs the [analysis] extra (pip install -e \".[analysis]\"): {exc}") from exc
-    from .report.build import main as report_main
+    from .analysis.report.build import main as report_main
 
     return report_main(args.results, args.out, args.notes)
 

@@ -82,7 +82,7 @@ def run_loop(net: Path, routes: Path, end_s: float, seed: int = 1, **plugin_kw):
 
     import libsumo as traci
 
-    from cei_sumo.plugin import CEIPlugin
+    from cei_sumo.control.plugin import CEIPlugin
 
     traci.start([sumo_binary(), "-n", str(net), "-r", str(routes), "--step-length", "0.02", "--seed", str(seed),
                  "--collision.action", "warn", "--collision.mingap-factor", "0", "--no-step-log", "true",

@@ -1,4 +1,4 @@
-"""SUMO baselines (cei_sumo.sumo.baseline + simulation.run): LC2013 / SL2015 vehicles.
+"""SUMO baselines (cei_sumo.control.baseline + simulation.run): LC2013 / SL2015 vehicles.
 
 Each run drives a real SUMO simulation (libsumo) of the paper's default condition (gap 30 m,
 dv 30 km/h); a SUMO-driven pair takes ~0.1-0.4 s.
@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cei_sumo.simulation import RunConfig, run
-from cei_sumo.sumo import baseline
+from cei_sumo.runs.simulation import RunConfig, run
+from cei_sumo.control import baseline
 
 pytestmark = pytest.mark.sumo
 

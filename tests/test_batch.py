@@ -1,8 +1,8 @@
-"""Batch runs (cei_sumo.batch): results folder, resume, failures, determinism, Dask, kill -9.
+"""Batch runs (cei_sumo.runs.batch): results folder, resume, failures, determinism, Dask, kill -9.
 
 Uses keep-lane and SUMO-baseline runs (0.1-0.3 s each) so that the machinery, not the planner,
 is what takes the time. Determinism comparisons drop the wall-clock timing columns
-(:func:`cei_sumo.batch.timing_columns`).
+(:func:`cei_sumo.runs.batch.timing_columns`).
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from cei_sumo import batch
-from cei_sumo.batch import BatchError, ResultStore, run_batch, timing_columns
-from cei_sumo.scenario import load_scenario
+from cei_sumo.runs import batch
+from cei_sumo.runs.batch import BatchError, ResultStore, run_batch, timing_columns
+from cei_sumo.runs.scenario import load_scenario
 
 pytestmark = pytest.mark.sumo
 
@@ -98,7 +98,7 @@ def test_results_folder_layout(reference, tmp_path):
 def test_the_ttc_series_file_holds_every_runs_series_after_its_crossing(reference):
     """ttc_after_crossing.parquet = the per-run series (written before the row) = the series of
     each trace (metrics.ttc_series_after_crossing); the new summary fields survive JSON."""
-    from cei_sumo.metrics import ttc_series_after_crossing
+    from cei_sumo.runs.metrics import ttc_series_after_crossing
 
     out, summary = reference
     ttc = read_ttc(out)
@@ -120,7 +120,7 @@ def test_the_ttc_series_file_holds_every_runs_series_after_its_crossing(referenc
 
 def test_a_run_is_reproducible_alone(reference, tmp_path):
     """simulation.run(spec.config) in this process gives the batch's row (timings aside)."""
-    from cei_sumo.simulation import run
+    from cei_sumo.runs.simulation import run
 
     out, summary = reference
     spec = load_scenario(scenario_file(tmp_path)).runs[4]
@@ -138,7 +138,7 @@ def test_a_few_rows_are_typed_like_the_whole_batch():
     """A summary of a few rows (``--limit 4``) where no run merges behind has the relaxation flags
     null in every row; they are still nullable booleans, as in the whole batch, so that the few
     rows equal the batch's first rows column for column. An all-null number stays float NaN."""
-    from cei_sumo.metrics import FLAGS_OR_NULL
+    from cei_sumo.runs.metrics import FLAGS_OR_NULL
 
     flags = {k: None for k in FLAGS_OR_NULL}
     few = batch._typed(pd.DataFrame([{**flags, "merged_first": True, "ttc_at_crossing_s": None},

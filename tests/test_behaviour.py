@@ -29,7 +29,7 @@ import pytest
 
 from functools import lru_cache
 
-from cei_sumo.simulation import RunConfig, run
+from cei_sumo.runs.simulation import RunConfig, run
 
 pytestmark = [pytest.mark.slow, pytest.mark.sumo]
 

@@ -152,7 +152,7 @@ def test_bad_controller_options_name_the_option(tmp_path, args, option, value):
 
 def test_cli_defaults_match_the_baseline_module():
     from cei_sumo import cli
-    from cei_sumo.sumo import baseline
+    from cei_sumo.control import baseline
 
     assert cli.LANECHANGE_DURATION_S == baseline.LANECHANGE_DURATION_S
     assert cli.LATERAL_RESOLUTION_M == baseline.LATERAL_RESOLUTION_M

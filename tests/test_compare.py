@@ -3,7 +3,7 @@
 Every run here is a real SUMO simulation (libsumo) and, where a role is ``cei``, the real CEI
 driver and solver. SUMO-only runs take ~0.2 s; runs with a CEI driver are cut to a few
 simulated seconds, except the four whole mixed-pair runs (0.5-5 s each). The numbers asserted
-for LC2013 / SL2015 are what SUMO 1.28.0 does (module docstring of :mod:`cei_sumo.sumo.baseline`);
+for LC2013 / SL2015 are what SUMO 1.28.0 does (module docstring of :mod:`cei_sumo.control.baseline`);
 the outcomes of mixed pairs are not pinned (they follow the CEI model, which still changes).
 """
 
@@ -16,10 +16,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cei_sumo.metrics import outcome
-from cei_sumo.scenario import ScenarioError, load_scenario
-from cei_sumo.simulation import RunConfig, run
-from cei_sumo.sumo import baseline
+from cei_sumo.runs.metrics import outcome
+from cei_sumo.runs.scenario import ScenarioError, load_scenario
+from cei_sumo.runs.simulation import RunConfig, run
+from cei_sumo.control import baseline
 
 pytestmark = pytest.mark.sumo
 
@@ -173,7 +173,7 @@ def test_mixed_pairs_run_to_an_outcome(merge, through):
 def test_vtype_from_a_scenario_file_reaches_sumo(tmp_path):
     """Scenario file -> RunConfig -> route file -> SUMO, read back with SUMO's getters."""
     from cei_sumo.params import VehicleParams
-    from cei_sumo.simulation import initial_states
+    from cei_sumo.runs.simulation import initial_states
     from cei_sumo.sumo.bridge import SumoBridge
     from cei_sumo.sumo.network import default_network, read_merge_network
 
@@ -249,7 +249,7 @@ def test_a_sumo_pair_of_compare_starts_like_its_cei_pair():
 
 
 def test_batch_summary_has_the_controllers_of_every_run(tmp_path):
-    from cei_sumo.batch import run_batch
+    from cei_sumo.runs.batch import run_batch
 
     path = tmp_path / "pairs.toml"
     path.write_text('seed = 1\nmax_time_s = 15.0\n[grid]\n"through.gap_m" = [20]\n'

@@ -1,4 +1,4 @@
-"""The one control path (:mod:`cei_sumo.controller`): take over, drive, place, hand back, in SUMO."""
+"""The one control path (:mod:`cei_sumo.control.controller`): take over, drive, place, hand back, in SUMO."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cei_sumo.controller import ControlledVehicle, PairController
+from cei_sumo.control.controller import ControlledVehicle, PairController
 from cei_sumo.model.keep_lane import KeepLaneDriver
 from cei_sumo.sumo.bridge import SumoBridge
 from cei_sumo.sumo.network import default_network, read_merge_network

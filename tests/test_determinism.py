@@ -7,7 +7,7 @@ runs it is given, in whatever order they arrive; a run's result must not depend 
 import pandas as pd
 import pytest
 
-from cei_sumo.simulation import RunConfig, run
+from cei_sumo.runs.simulation import RunConfig, run
 
 pytestmark = pytest.mark.sumo
 

@@ -1,4 +1,4 @@
-"""Per-run outcomes (cei_sumo.metrics, SPEC section 8) on constructed traces with known answers."""
+"""Per-run outcomes (cei_sumo.runs.metrics, SPEC section 8) on constructed traces with known answers."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cei_sumo.metrics import (INFINITE_FIELDS, THROUGH_SPEED_TOLERANCE_MPS, TTC_WINDOW_S, first_collision_t_s,
+from cei_sumo.runs.metrics import (INFINITE_FIELDS, THROUGH_SPEED_TOLERANCE_MPS, TTC_WINDOW_S, first_collision_t_s,
                               from_json, json_value, outcome, through_speed_change, ttc_after_crossing,
                               ttc_series_after_crossing)
 from cei_sumo.params import VehicleParams

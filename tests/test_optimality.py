@@ -1,4 +1,4 @@
-"""The optimality benchmark (cei_sumo.optimality): recorded replans of a real run in SUMO,
+"""The optimality benchmark (cei_sumo.analysis.optimality): recorded replans of a real run in SUMO,
 re-solved by real IPOPT with the driver's own acceptance and pick rule.
 
 - recording changes nothing in the run;
@@ -15,9 +15,9 @@ import re
 import numpy as np
 import pytest
 
-from cei_sumo import optimality
+from cei_sumo.analysis import optimality
 from cei_sumo.model.driver import CEIDriver
-from cei_sumo.simulation import RunConfig, run
+from cei_sumo.runs.simulation import RunConfig, run
 
 pytestmark = pytest.mark.sumo
 
@@ -123,7 +123,7 @@ def test_sample_keeps_every_reason_with_its_minimum():
 
 def test_the_default_production_planner_is_the_paper_scenarios_drivers():
     from cei_sumo.params import DriverParams, override
-    from cei_sumo.scenario import load_scenario
+    from cei_sumo.runs.scenario import load_scenario
 
     roles = optimality.production_params("paper")
     paper = load_scenario("paper").runs[0].config
@@ -170,7 +170,7 @@ def test_closed_loop_reference_drivers_and_what_counts_as_the_same_outcome():
     swaps the solver for the optimality reference; the same outcome is the same vehicle first with
     headways within 1 m."""
     from cei_sumo.params import SOLVER_DEFAULTS, DriverParams, override
-    from cei_sumo.solver_independence import reference_planner, same_outcome
+    from cei_sumo.analysis.solver_independence import reference_planner, same_outcome
 
     paper = optimality.production_params("paper")["merge"]["planner"]
     ref = reference_planner(paper)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cei_sumo.plugin import CEIPlugin, select_others
+from cei_sumo.control.plugin import CEIPlugin, select_others
 from cei_sumo.sumo.bridge import sumo_binary
 
 pytestmark = pytest.mark.sumo
@@ -246,7 +246,7 @@ def test_a_vehicle_of_another_size_is_driven_with_its_own_size(tmp_path):
 
 
 def test_time_to_collision_in_the_own_lane_only():
-    from cei_sumo.perception import time_to_collision_s
+    from cei_sumo.control.perception import time_to_collision_s
 
     s = lambda x, y, v: np.array([x, y, math.pi / 2, v, 0.0, 4.4])  # noqa: E731
     states = {"me": s(0.0, 0.0, 20.0), "lead": s(0.1, 30.0, 10.0), "beside": s(3.5, 5.0, 0.0),
@@ -301,7 +301,7 @@ def test_side_guard_keeps_a_merging_vehicle_off_a_through_vehicle_beside_it():
     from types import SimpleNamespace
 
     from cei_sumo.params import DriverParams
-    from cei_sumo.records import MergeRecord
+    from cei_sumo.control.records import MergeRecord
 
     plugin = CEIPlugin(vtypes=["cei"])
     plugin.areas = [SimpleNamespace(lane_width_m=3.5)]

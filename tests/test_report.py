@@ -1,4 +1,4 @@
-"""``cei-sumo report`` (cei_sumo.report): figures, regressions and the paper's numbers.
+"""``cei-sumo report`` (cei_sumo.analysis.report): figures, regressions and the paper's numbers.
 
 One tiny real batch (4 keep-lane runs: merged ahead, merged behind, a collision before any
 crossing) and one SUMO-baseline batch (2 LC2013 runs) are run once per module; other inputs are
@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cei_sumo.batch import run_batch
-from cei_sumo.report import ReportInputError, build_report
-from cei_sumo.scenario import load_scenario
+from cei_sumo.runs.batch import run_batch
+from cei_sumo.analysis.report import ReportInputError, build_report
+from cei_sumo.runs.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURES = ["fig3_traces.png", "fig4_velocity.png", "fig5_headway.png", "fig6_ttc.png", "fig7_merging_first.png"]
@@ -267,7 +267,7 @@ def test_relaxation_share_and_crossing_means_per_condition(keep_lane, tmp_path):
 
 @pytest.mark.sumo
 def test_fig6_comes_from_the_stored_ttc_series_without_traces(keep_lane, tmp_path):
-    from cei_sumo.report.data import load_results
+    from cei_sumo.analysis.report.data import load_results
 
     stored = pd.read_parquet(keep_lane / "ttc_after_crossing.parquet")
     assert set(stored["run_id"]) == set(pd.read_parquet(keep_lane / "summary.parquet").query("merged == True")["run_id"])

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from cei_sumo.resources import network_path, packaged_networks, packaged_scenarios, scenario_path
-from cei_sumo.scenario import load_scenario
+from cei_sumo.runs.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""Scenario files (cei_sumo.scenario): parsing, validation, expansion, seeds. No simulation."""
+"""Scenario files (cei_sumo.runs.scenario): parsing, validation, expansion, seeds. No simulation."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cei_sumo.scenario import RHO_STREAM, ScenarioError, content_hash, derive_seed, load_scenario
+from cei_sumo.runs.scenario import RHO_STREAM, ScenarioError, content_hash, derive_seed, load_scenario
 from cei_sumo.sumo.network import default_network
 
 REPO = Path(__file__).resolve().parents[1]
@@ -99,7 +99,7 @@ def test_converged_paper_scenario_is_the_papers_runs_with_fatrop_at_0_6_rho():
 def test_paper_scenario_drivers_plan_converged_optima_with_ipopt_at_its_own_barrier_and_the_ou_noise():
     from cei_sumo.params import IPOPT_NLP, DriverParams
     from cei_sumo.params import thaw
-    from cei_sumo import optimality
+    from cei_sumo.analysis import optimality
 
     paper = load_scenario(SCENARIOS / "paper.toml")
     for role in ("merge", "through"):

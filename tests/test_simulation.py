@@ -1,4 +1,4 @@
-"""One run end to end (SPEC sections 1, 7, 8): cei_sumo.simulation with keep-lane drivers in SUMO.
+"""One run end to end (SPEC sections 1, 7, 8): cei_sumo.runs.simulation with keep-lane drivers in SUMO.
 
 Keep-lane drivers (hold speed, pure pursuit on a lane centre, optionally a scripted lane change)
 make a run take ~0.3 s, so the SUMO coupling, the trace, the outcome and the merge-frame
@@ -20,7 +20,7 @@ import pandas as pd
 import pytest
 
 from cei_sumo.params import STEP_S
-from cei_sumo.simulation import RunConfig, run
+from cei_sumo.runs.simulation import RunConfig, run
 
 pytestmark = pytest.mark.sumo
 

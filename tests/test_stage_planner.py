@@ -23,7 +23,7 @@ from cei_sumo.model import vehicle
 from cei_sumo.model.driver import CEIDriver
 from cei_sumo.model.planner import Planner
 from cei_sumo.model.stage_planner import StagePlanner
-from cei_sumo.optimality import REFERENCE_IPOPT
+from cei_sumo.analysis.optimality import REFERENCE_IPOPT
 from cei_sumo.params import MU_INIT_FATROP, PlannerParams, override
 
 from test_planner import LW, MERGE, N, PURSUIT, VD, VEH, paper_merge_problem

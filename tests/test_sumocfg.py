@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from cei_sumo.cli import main
-from cei_sumo.sumocfg import chosen, read_sumocfg, vtype_users
+from cei_sumo.runs.sumocfg import chosen, read_sumocfg, vtype_users
 
 from motorways import build_motorway
 

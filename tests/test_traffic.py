@@ -12,7 +12,7 @@ import pytest
 
 import numpy as np
 
-from cei_sumo.traffic import TrafficConfig, load_traffic, run_traffic, write_routes
+from cei_sumo.runs.traffic import TrafficConfig, load_traffic, run_traffic, write_routes
 
 pytestmark = pytest.mark.sumo
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cei_sumo.batch import timing_columns
-from cei_sumo.scenario import ScenarioError, load_scenario
+from cei_sumo.runs.batch import timing_columns
+from cei_sumo.runs.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = ["run_id", "cei_share", "seed", "throughput_veh_per_h", "mean_speed_mps", "mean_delay_s",
@@ -119,7 +119,7 @@ def test_tiny_traffic_batch_has_the_columns_and_is_the_same_on_1_and_2_workers(t
 
 
 def test_report_numbers_pair_each_share_with_share_0_of_the_same_seed():
-    from cei_sumo.report.traffic import numbers
+    from cei_sumo.analysis.report.traffic import numbers
 
     rng = np.random.default_rng(1)
     rows = []

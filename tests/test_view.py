@@ -22,8 +22,8 @@ import pandas as pd
 import pytest
 
 from cei_sumo.cli import main
-from cei_sumo.controller import PAIR_COLOURS
-from cei_sumo.simulation import RunConfig, run
+from cei_sumo.control.controller import PAIR_COLOURS
+from cei_sumo.runs.simulation import RunConfig, run
 from cei_sumo.sumo.network import build_network, default_network, netconvert_binary
 from cei_sumo.sumo.view import PLAN_COLOURS, PREFIX, ViewOptions, belief_bars, parse_window, risk_level
 
@@ -129,7 +129,7 @@ def test_replay_places_the_vehicles_at_the_traces_poses(recorded, tmp_path):
     frames = tmp_path / "replay"
     assert main(["replay", str(tmp / "run"), "--record", str(frames), "--record-every", "100",
                  "--window", "800x600"]) == 0
-    from cei_sumo.replay import load_run, replay
+    from cei_sumo.runs.replay import load_run, replay
 
     again = replay(load_run(tmp / "run"))  # libsumo, no window
     assert again.steps == result.trace["t"].nunique()
@@ -154,7 +154,7 @@ def test_animate_writes_a_looping_gif(recorded, tmp_path):
 def test_plugin_show_draws_for_driven_vehicles_and_removes_on_hand_back_and_detach(display, tmp_path):
     import traci
 
-    from cei_sumo.plugin import CEIPlugin
+    from cei_sumo.control.plugin import CEIPlugin
     from cei_sumo.sumo.bridge import sumo_binary
 
     src = Path(__file__).resolve().parents[1] / "networks" / "onramp"
@@ -216,7 +216,7 @@ def test_batch_run_replays_from_its_trace(tmp_path):
     out = tmp_path / "batch"
     assert main(["batch", str(scenario), "--out", str(out), "--workers", "1", "--quiet"]) == 0
     (run_trace,) = sorted((out / "runs").glob("*.parquet"))
-    from cei_sumo.replay import load_run, replay
+    from cei_sumo.runs.replay import load_run, replay
 
     recorded = load_run(run_trace)
     again = replay(recorded)

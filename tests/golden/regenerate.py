@@ -32,7 +32,7 @@ REGENERATE = "python -m tests.golden.regenerate   (from the repository root)"
 
 def golden_run():
     """Run the golden configuration: ``(trace without wall-time columns, outcome dict, wall s)``."""
-    from cei_sumo.simulation import RunConfig, run
+    from cei_sumo.runs.simulation import RunConfig, run
 
     result = run(RunConfig(**CONFIG))
     trace = result.trace[[c for c in result.trace.columns if "wall" not in c]].reset_index(drop=True)

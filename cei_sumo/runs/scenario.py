@@ -54,11 +54,11 @@ from typing import Any
 
 import numpy as np
 
-from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, VehicleParams, override
-from .params import freeze as _freeze
-from .params import thaw as _thaw
+from ..params import DESIRED_SPEED_MPS, STEP_S, DriverParams, VehicleParams, override
+from ..params import freeze as _freeze
+from ..params import thaw as _thaw
 from .simulation import CONTROLLERS, ROLES, RunConfig
-from .sumo.baseline import LANECHANGE_DURATION_S, LATERAL_RESOLUTION_M
+from ..control.baseline import LANECHANGE_DURATION_S, LATERAL_RESOLUTION_M
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -158,7 +158,7 @@ def content_hash(data: dict) -> str:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read, validate and expand a scenario file. Raises :class:`ScenarioError`."""
-    from .resources import scenario_path
+    from ..resources import scenario_path
 
     shown = str(path)
     path = scenario_path(path)  # a packaged scenario's name ("paper", "smoke") or a path
@@ -302,7 +302,7 @@ def _overrides_cei(role: str, table: Any) -> tuple:
 
 
 def _overrides_vtype(role: str, table: Any) -> tuple:
-    from .sumo.baseline import validate_vtype
+    from ..control.baseline import validate_vtype
 
     key = f"{role}.vtype"
     table = _table(key, table)
@@ -414,8 +414,8 @@ def _controllers(data: dict, merge: dict, through: dict) -> dict[str, str]:
 
 
 def _network(value: Any, base_dir: Path, frames: dict) -> str:
-    from .resources import network_path
-    from .sumo.network import NetworkError, read_merge_network
+    from ..resources import network_path
+    from ..sumo.network import NetworkError, read_merge_network
 
     name = _string("network", value)
     path = network_path(name, base_dir)  # "default", a packaged name ("onramp") or a path

@@ -5,7 +5,7 @@ ours: its vehicle is inserted as an ordinary SUMO vehicle at the run's initial s
 drives it (Krauss car following + the chosen lane-change model). Each step the run reads it
 back with :meth:`~cei_sumo.sumo.bridge.SumoBridge.read` (merge frame, vehicle centre), so its
 trace has the same columns as a CEI vehicle's (``steer`` and the normalised inputs are NaN,
-``accel`` is SUMO's) and :func:`cei_sumo.metrics.outcome` works unchanged. A model-driven
+``accel`` is SUMO's) and :func:`cei_sumo.runs.metrics.outcome` works unchanged. A model-driven
 vehicle of a mixed pair observes the SUMO vehicle through that read, as it would a CEI one.
 
 The vType of a baseline vehicle (written to a route file that SUMO loads, see
@@ -45,9 +45,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from ..controller import ControlledVehicle, PairController
+from .controller import ControlledVehicle, PairController
 from ..params import DESIRED_SPEED_MPS, VehicleParams
-from .bridge import SumoBridge
+from ..sumo.bridge import SumoBridge
 
 LANE_CHANGE_MODELS = {"sumo:LC2013": "LC2013", "sumo:SL2015": "SL2015"}
 """Controller name -> SUMO ``laneChangeModel``."""

@@ -14,7 +14,7 @@ itself gets ``seed mod 2**31`` (its ``--seed`` is a 32-bit integer).
 
 Controllers per role: ``cei`` (the CEI driver), ``keep-lane`` (hold speed and lane, optionally a
 scripted lane change), or a SUMO baseline ``sumo:LC2013`` / ``sumo:SL2015``: that vehicle is an
-ordinary SUMO vehicle, driven by SUMO and read back each step (:mod:`cei_sumo.sumo.baseline`).
+ordinary SUMO vehicle, driven by SUMO and read back each step (:mod:`cei_sumo.control.baseline`).
 A SUMO vehicle leaves the network when its front reaches the end of the road; the run then ends
 (``end_reason = "end_of_road"``).
 """
@@ -32,15 +32,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import __version__
-from .controller import ControlledVehicle, PairController
+from .. import __version__
+from ..control.controller import ControlledVehicle, PairController
 from .metrics import json_value, outcome, ttc_series_after_crossing
-from .model.geometry import vehicles_collide
-from .model.keep_lane import KeepLaneDriver
-from .params import DESIRED_SPEED_MPS, STEP_S, DriverParams, override, thaw
-from .sumo import baseline
-from .sumo.bridge import SumoBridge
-from .sumo.network import MergeFrame, default_network, read_merge_network
+from ..model.geometry import vehicles_collide
+from ..model.keep_lane import KeepLaneDriver
+from ..params import DESIRED_SPEED_MPS, STEP_S, DriverParams, override, thaw
+from ..control import baseline
+from ..sumo.bridge import SumoBridge
+from ..sumo.network import MergeFrame, default_network, read_merge_network
 
 CONTROLLERS = ("cei", "keep-lane", *baseline.LANE_CHANGE_MODELS)
 ROLES = ("merge", "through")
@@ -148,7 +148,7 @@ class RunConfig:
 @dataclass
 class RunResult:
     """A finished run: its trace (long table), summary (parameters + outcome) and the TTC series
-    after its lane crossing (:func:`cei_sumo.metrics.ttc_series_after_crossing`; a batch stores it)."""
+    after its lane crossing (:func:`cei_sumo.runs.metrics.ttc_series_after_crossing`; a batch stores it)."""
 
     trace: pd.DataFrame
     summary: dict = field(default_factory=dict)
@@ -174,7 +174,7 @@ def write_parquet_atomic(df: pd.DataFrame, path: Path) -> None:
 
 def _nan_to_none(value, key: str | None = None):
     """JSON has no NaN: missing outcomes (e.g. no crossing) are written as null; the infinite
-    values of :data:`cei_sumo.metrics.INFINITE_FIELDS` as ``"inf"`` (:func:`cei_sumo.metrics.json_value`)."""
+    values of :data:`cei_sumo.runs.metrics.INFINITE_FIELDS` as ``"inf"`` (:func:`cei_sumo.runs.metrics.json_value`)."""
     if isinstance(value, dict):
         return {k: _nan_to_none(v, k) for k, v in value.items()}
     return json_value(key, value)
@@ -214,7 +214,7 @@ def make_driver(role: str, config: RunConfig, params: DriverParams, rng: np.rand
     if controller == "keep-lane":
         change_at = config.scripted_lane_change_y_m if role == "merge" else None
         return KeepLaneDriver(lane_x, params.vehicle, params.pure_pursuit, change_at_y_m=change_at)
-    from .model.driver import CEIDriver
+    from ..model.driver import CEIDriver
 
     return CEIDriver(params, rng, other_initial_speed_mps=other_initial_speed_mps, step_s=config.step_s)
 
@@ -388,7 +388,7 @@ def _open_view(bridge: SumoBridge, frame: MergeFrame, view, vehicle):
     """The sumo-gui view of a run (``None`` without one)."""
     if view is None:
         return None
-    from .sumo.view import MergeView
+    from ..sumo.view import MergeView
 
     return MergeView(bridge.api, frame, view, vehicle)
 

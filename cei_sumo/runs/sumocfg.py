@@ -3,7 +3,7 @@
 The user's ``.sumocfg`` runs as it is (its network, route and additional files, its begin and
 end), with these options added (SPEC section 9): ``--step-length 0.02`` (the CEI model's 50 Hz),
 ``--collision.action warn`` and ``--collision.mingap-factor 0`` (a collision is an overlap),
-``--seed``. :class:`~cei_sumo.plugin.CEIPlugin` finds the merge areas of the network itself and
+``--seed``. :class:`~cei_sumo.control.plugin.CEIPlugin` finds the merge areas of the network itself and
 drives the vehicles of vType ``T`` (the concrete type, also when drawn from a
 ``vTypeDistribution``), or a seeded share of them: vehicle ``id`` is driven when
 ``U(seed, crc32(id)) < share`` (:func:`chosen`), the same draw whatever else runs.

@@ -1,4 +1,4 @@
-"""The report of a traffic study (:mod:`cei_sumo.traffic_study`): flow against the CEI share.
+"""The report of a traffic study (:mod:`cei_sumo.runs.traffic_study`): flow against the CEI share.
 
 ``cei-sumo report DIR`` on a traffic batch (its ``summary.parquet`` has ``throughput_veh_per_h``
 and ``cei_share``) writes ``OUT/report.md``, ``OUT/report.json`` and ``OUT/traffic_vs_share.png``:

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .model.geometry import vehicles_collide
-from .params import TrackParams, VehicleParams
+from ..model.geometry import vehicles_collide
+from ..params import TrackParams, VehicleParams
 
 TTC_WINDOW_S = 2.0
 """Window after the lane crossing over which TTC is reported (paper Fig. 6), s; also the

@@ -14,11 +14,11 @@ folder::
     DIR/summary.parquet          one row per run (done or failed), sorted by run_id
     DIR/ttc_after_crossing.parquet  the runs' TTC series, with run_id, sorted by run_id, sample
 
-``ttc_after_crossing.parquet`` (:func:`cei_sumo.metrics.ttc_series_after_crossing`) is small
+``ttc_after_crossing.parquet`` (:func:`cei_sumo.runs.metrics.ttc_series_after_crossing`) is small
 (about 50 rows per run that merged) and holds what the report's Fig. 6 needs, so a results
 folder can be committed without its traces; it is rebuilt with ``summary.parquet``. Infinite
 TTCs (not closing) are ``inf`` in it; in the JSON rows, ``ttc_2s_after_crossing_s`` is written
-``"inf"`` (:data:`cei_sumo.metrics.INFINITE_FIELDS`) and read back as a float.
+``"inf"`` (:data:`cei_sumo.runs.metrics.INFINITE_FIELDS`) and read back as a float.
 
 **Loss-free and resumable.** Every file is written to a temporary name in the same folder and
 moved into place with ``os.replace``, so a batch killed at any moment (even SIGKILL to the whole
@@ -27,10 +27,10 @@ deleted by the next batch. A run counts as done only once its ``.json`` exists, 
 written after its trace. Re-running the same command runs what is not done: missing and failed
 runs (a failure is retried). ``summary.parquet`` is rebuilt from the per-run files at the end of
 every batch (also after Ctrl-C), so it never holds a run twice. A folder that holds the results
-of a different scenario (by the hash of the parsed TOML content, :func:`cei_sumo.scenario.content_hash`)
+of a different scenario (by the hash of the parsed TOML content, :func:`cei_sumo.runs.scenario.content_hash`)
 is refused; so is a folder that another batch is writing (a lock on ``DIR/.lock``).
 
-**Deterministic.** A run depends on its :class:`~cei_sumo.simulation.RunConfig` only (its seed is
+**Deterministic.** A run depends on its :class:`~cei_sumo.runs.simulation.RunConfig` only (its seed is
 derived from the scenario's master seed, cell and repetition), never on the worker or the order
 in which runs finish; the summary is the same whatever the engine and number of workers, and
 after an interrupted and resumed batch — except the wall-clock timing columns, which are the
@@ -38,7 +38,7 @@ columns whose name matches :data:`TIMING_COLUMNS` (``wall_time_s``, ``task_wall_
 drivers' ``*solver_time*`` statistics, and a traffic run's ``wall_s``, ``steps_per_s``,
 ``real_time_factor``, ``planner_build_s``, and the ``cpu_*`` CPU times of its phases).
 
-**Traffic studies** (:mod:`cei_sumo.traffic_study`, ``kind = "traffic"``) run the same way; a
+**Traffic studies** (:mod:`cei_sumo.runs.traffic_study`, ``kind = "traffic"``) run the same way; a
 run's trace is its ``merges.parquet`` and its row its ``summary.json`` scalars.
 
 **Engines.** ``processes``: a ``spawn`` ProcessPoolExecutor of ``--workers`` processes (libsumo
@@ -80,7 +80,7 @@ from typing import Callable, Iterable
 
 import pandas as pd
 
-from . import __version__
+from .. import __version__
 from .metrics import FLAGS_OR_NULL, from_json
 from .scenario import RunSpec, Scenario, load_scenario
 
@@ -379,7 +379,7 @@ def store_result(store: "ResultStore", params: dict, result: dict) -> dict:
 def _execute(task: dict) -> dict:
     from . import traffic_study
     from .simulation import run
-    from .sumo.network import read_merge_network
+    from ..sumo.network import read_merge_network
     from .traffic import TrafficConfig
 
     t0 = time.perf_counter()
@@ -388,7 +388,7 @@ def _execute(task: dict) -> dict:
             config = task["config"]
             if task.get("network_xml") is not None:
                 config = replace(config, network=_network_file(config.network, task["network_xml"]))
-            if isinstance(config, TrafficConfig):  # a traffic study's run (cei_sumo.traffic_study)
+            if isinstance(config, TrafficConfig):  # a traffic study's run (cei_sumo.runs.traffic_study)
                 outcome, trace = traffic_study.execute(config)
                 outcome["cei_sumo_version"] = __version__
                 outcome["task_wall_s"] = time.perf_counter() - t0
@@ -416,7 +416,7 @@ def _one_line(exc: BaseException) -> str:
 
 def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the client's business
-    import cei_sumo.simulation  # noqa: F401  (import cost paid once, before the first run)
+    import cei_sumo.runs.simulation  # noqa: F401  (import cost paid once, before the first run)
 
 
 # -- engines --------------------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """Traffic studies as batches: a traffic scenario with ``repetitions`` and a ``[grid]``.
 
 ``cei-sumo batch scenarios/traffic-study.toml --out DIR`` runs a traffic scenario
-(:mod:`cei_sumo.traffic`) like a run scenario (:mod:`cei_sumo.scenario`, :mod:`cei_sumo.batch`):
+(:mod:`cei_sumo.runs.traffic`) like a run scenario (:mod:`cei_sumo.runs.scenario`, :mod:`cei_sumo.runs.batch`):
 processes or Dask, resumable, deterministic. A scenario file is a traffic scenario when it says
 ``kind = "traffic"`` or has a ``duration_s`` or ``[flows]`` key (``kind = "runs"`` for the
 paper's two-vehicle runs, the default). Its keys are those of ``cei-sumo traffic``'s TOML plus::
@@ -23,9 +23,9 @@ paper's two-vehicle runs, the default). Its keys are those of ``cei-sumo traffic
 ``[cei.merge]`` / ``[cei.through]`` tables override the CEI drivers' parameters
 (:class:`~cei_sumo.params.DriverParams` fields, as in ``<role>.cei`` of a run scenario).
 
-Expansion and run ids as in :mod:`cei_sumo.scenario` (grid cells in the order written, first key
+Expansion and run ids as in :mod:`cei_sumo.runs.scenario` (grid cells in the order written, first key
 slowest, repetitions innermost; ``c<cell>_<label>_r<repetition>``). Seeds: run (condition ``c``,
-repetition ``r``) gets :func:`cei_sumo.scenario.derive_seed` ``(master seed, c, r)``, where the
+repetition ``r``) gets :func:`cei_sumo.runs.scenario.derive_seed` ``(master seed, c, r)``, where the
 *condition* is the cell without its :data:`SHARE_KEYS` (and without ``seed``, which sets the master
 seed): runs that differ only in the CEI share have the same seed, hence the same SUMO ``--seed``
 and the same (Poisson) arrivals (common random numbers). The seed is the traffic run's ``seed``:
@@ -48,13 +48,13 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from .params import DriverParams, override
+from ..params import DriverParams, override
 from .scenario import (CELL_WIDTH, REP_WIDTH, Scenario, _Bad, _flatten_grid, _integer, _known, _labellers, _number, _set_path,
                        _string, _table, content_hash, derive_seed)
 from .traffic import TrafficConfig
 
 RUN_KEYS = ("seed", "network", "duration_s", "warmup_s", "lane_change_model", "flows", "vtype", "cei", "routes")
-"""The keys of one traffic run (``cei-sumo traffic FILE``, :func:`cei_sumo.traffic.load_traffic`)."""
+"""The keys of one traffic run (``cei-sumo traffic FILE``, :func:`cei_sumo.runs.traffic.load_traffic`)."""
 GRID_FORBIDDEN = ("kind", "name", "description", "repetitions", "grid")
 TOP_KEYS = GRID_FORBIDDEN + RUN_KEYS
 
@@ -91,7 +91,7 @@ def is_traffic(data: dict) -> bool:
 
 @dataclass(frozen=True)
 class TrafficRunSpec:
-    """One run of a traffic study's expansion (the fields of :class:`cei_sumo.scenario.RunSpec`)."""
+    """One run of a traffic study's expansion (the fields of :class:`cei_sumo.runs.scenario.RunSpec`)."""
 
     run_id: str
     index: int
@@ -149,8 +149,8 @@ def _driver_overrides(key: str, table: Any) -> tuple:
 def traffic_config(data: dict, base_dir: Path) -> tuple[TrafficConfig, str]:
     """One traffic run's table (:data:`RUN_KEYS`: a study's cell, or a ``cei-sumo traffic`` file)
     -> a validated :class:`TrafficConfig` and the network's name; raises ``_Bad``."""
-    from .resources import network_path
-    from .sumo.baseline import validate_vtype
+    from ..resources import network_path
+    from ..control.baseline import validate_vtype
 
     _known("", data, RUN_KEYS)
     kw: dict = {"seed": _integer("seed", data.get("seed", 0), 0)}

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrics import TTC_WINDOW_S, ttc_series_after_crossing
-from ..params import TrackParams
+from ...runs.metrics import TTC_WINDOW_S, ttc_series_after_crossing
+from ...params import TrackParams
 from . import figures
 from .data import TTC_SERIES_FILE, Results, ReportInputError, load_results, pooled_grid_keys
 from .markdown import PAPER_HEADWAY_M, comparison_tables, paper_table, relaxation_section
@@ -109,7 +109,7 @@ def build_report(folders: list[str | Path], out: str | Path | None = None,
     from . import traffic
 
     kinds = [traffic.is_traffic_results(f) for f in folders]
-    if any(kinds):  # a traffic study (cei_sumo.traffic_study): flow against the CEI share
+    if any(kinds):  # a traffic study (cei_sumo.runs.traffic_study): flow against the CEI share
         if not all(kinds):
             raise ReportInputError(f"{folders[kinds.index(False)]}: not a traffic study like {folders[kinds.index(True)]}"
                                    " (report traffic studies and run batches separately)")

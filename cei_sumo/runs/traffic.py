@@ -21,7 +21,7 @@ A traffic scenario (TOML; every key optional, defaults below) says::
     sigma = 0.5
     [cei]                     # CEIPlugin options: max_others, take_over_y_m, perception_range_m
 
-The ramp vehicles of vType ``cei`` are driven by :class:`~cei_sumo.plugin.CEIPlugin`
+The ramp vehicles of vType ``cei`` are driven by :class:`~cei_sumo.control.plugin.CEIPlugin`
 (attached as a step listener, exactly as a user would); with ``--no-cei`` the same vehicles
 are left to SUMO's ``lane_change_model``, so the two runs compare CEI merging with SUMO's at
 the traffic level. Everything is deterministic for a seed (evenly spaced departures, SUMO's
@@ -29,9 +29,9 @@ the traffic level. Everything is deterministic for a seed (evenly spaced departu
 
 Near misses: per merge ``leader_gap_m`` / ``follower_gap_m`` (bumper to bumper at the crossing)
 and ``ttc_min_after_crossing_s`` (3 s after it); in the summary their minima and ``near_misses``
-(:func:`cei_sumo.records.is_near_miss`: a gap below 5 m or a TTC below 1.5 s).
+(:func:`cei_sumo.control.records.is_near_miss`: a gap below 5 m or a TTC below 1.5 s).
 
-The summary (``summary.json``) holds per merge the plugin's :class:`~cei_sumo.plugin.MergeRecord`
+The summary (``summary.json``) holds per merge the plugin's :class:`~cei_sumo.control.plugin.MergeRecord`
 (``merges.parquet``, one row per CEI vehicle) and the flow over the merge area, the merge edge
 from ``y = 0`` to the end of the merge lane (``l_ml`` m), for vehicles entering it after the
 warm-up and leaving it before the end:
@@ -60,12 +60,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .params import DESIRED_SPEED_MPS, STEP_S
-from .sumo import baseline
-from .sumo.bridge import SumoBridge
-from .records import is_near_miss
-from .resources import network_path
-from .sumo.network import read_merge_network
+from ..params import DESIRED_SPEED_MPS, STEP_S
+from ..control import baseline
+from ..sumo.bridge import SumoBridge
+from ..control.records import is_near_miss
+from ..resources import network_path
+from ..sumo.network import read_merge_network
 
 try:
     import tomllib
@@ -87,7 +87,7 @@ class TrafficConfig:
     ramp_veh_per_h: float = 600.0
     cei_every: int = 10
     cei_share: float | None = None
-    """A seeded share of the ramp vehicles is CEI (:func:`cei_sumo.sumocfg.chosen` on the id), instead
+    """A seeded share of the ramp vehicles is CEI (:func:`cei_sumo.runs.sumocfg.chosen` on the id), instead
     of every ``cei_every``-th; nested across shares for one seed."""
     arrivals: str = "even"
     """``even`` (evenly spaced) or ``poisson`` (exponential headways drawn from the seed; the same
@@ -122,7 +122,7 @@ class TrafficConfig:
 def load_traffic(path: str | Path) -> TrafficConfig:
     """Parse a traffic scenario file (module docstring); relative networks are relative to it.
 
-    The keys are validated as a traffic study's cell is (:func:`cei_sumo.traffic_study.traffic_config`);
+    The keys are validated as a traffic study's cell is (:func:`cei_sumo.runs.traffic_study.traffic_config`);
     a bad one raises ``ValueError("<file>: <key>: <what was expected>, got <value>")``.
     """
     from .scenario import _Bad
@@ -238,7 +238,7 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         plugin, build_s = None, 0.0
         try:
             if use_cei and n_cei:
-                from .plugin import CEIPlugin
+                from ..control.plugin import CEIPlugin
 
                 from .scenario import _thaw
 
@@ -371,8 +371,8 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
     ``cei_share`` of its vehicles) in every merge area (:mod:`.sumocfg`); returns (and with
     ``out_dir`` writes) the same ``summary.json`` / ``merges.parquet`` as :func:`run_traffic`, the
     flow metrics of the first area under today's names and every area's under ``areas``."""
-    from .plugin import CEIPlugin
-    from .sumo.network import read_merge_areas
+    from ..control.plugin import CEIPlugin
+    from ..sumo.network import read_merge_areas
     from .sumocfg import check_request, read_sumocfg
 
     cfg = read_sumocfg(sumocfg)

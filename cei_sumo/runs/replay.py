@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .controller import PAIR_COLOURS
-from .params import DriverParams, override
-from .sumo.bridge import SumoBridge
-from .sumo.network import read_merge_network
+from ..control.controller import PAIR_COLOURS
+from ..params import DriverParams, override
+from ..sumo.bridge import SumoBridge
+from ..sumo.network import read_merge_network
 
 RISK_COLUMNS = ("risk_collision", "risk_boundary", "risk_crossing")
 
@@ -148,7 +148,7 @@ def replay(run: RecordedRun, gui: bool = False, view=None) -> Replay:
     with bridge:
         watch = None
         if gui and view is not None:
-            from .sumo.view import MergeView
+            from ..sumo.view import MergeView
 
             watch = MergeView(bridge.api, frame, view, run.vehicles["merge"])
 

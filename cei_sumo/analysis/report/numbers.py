@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from ..metrics import THROUGH_SPEED_TOLERANCE_MPS
+from ...runs.metrics import THROUGH_SPEED_TOLERANCE_MPS
 from .stats import fit_logit, mean_interval, wilson_interval
 
 RELAXATION_MIN_BEHIND = 10
@@ -73,7 +73,7 @@ def _merges(ok: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]
 
 def relaxation_numbers(runs: pd.DataFrame) -> dict:
     """The relaxation check and the means of the crossing fields over one set of runs (ok ones
-    that merged are used): behind-merges, relaxed among them (:func:`cei_sumo.metrics.relaxed`),
+    that merged are used): behind-merges, relaxed among them (:func:`cei_sumo.runs.metrics.relaxed`),
     TTC at and 2 s after the crossing, both speeds at the crossing, behind and ahead; the
     follower's time headway at and 2 s after the crossing and whether it grew (behind-merges of
     summaries that have the field)."""

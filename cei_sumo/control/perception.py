@@ -1,7 +1,7 @@
 """Who a CEI driver perceives in traffic, and how close a merge came (pure numpy, merge frame).
 
 States are merge-frame arrays ``(x, y, heading, speed, accel, length)`` by vehicle id, as the
-plugin (:mod:`cei_sumo.plugin`) reads them for one merge area.
+plugin (:mod:`cei_sumo.control.plugin`) reads them for one merge area.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .metrics import time_to_collision_s as gap_ttc_s
+from ..runs.metrics import time_to_collision_s as gap_ttc_s
 
 
 def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: float, k: int,

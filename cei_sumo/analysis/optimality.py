@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .params import IPOPT_NLP
+from ..params import IPOPT_NLP
 
 REASONS = ("first", "risk", "retry", "plan_end")
 
@@ -104,7 +104,7 @@ within this relative gap (:func:`relative_gap`), the bound that G is held to."""
 
 def _record_run(job: tuple) -> list[dict]:
     """One closed-loop run ``(run_id, RunConfig)``: every CEI replan of both drivers, with its run."""
-    from .simulation import run
+    from ..runs.simulation import run
 
     run_id, config = job
     logs: dict = {}
@@ -133,8 +133,8 @@ def paper_runs(gaps, dvs, role_params: dict | None = None, max_time_s: float | N
     seeds and risk thresholds, the ones the committed batch ran) of the conditions ``gaps`` ×
     ``dvs``, as ``(repetition, run_id, RunConfig)`` in the scenario's order, with each role's
     driver parameters replaced by ``role_params`` (:func:`production_params`) when given."""
-    from .params import freeze
-    from .scenario import load_scenario
+    from ..params import freeze
+    from ..runs.scenario import load_scenario
 
     out = []
     for r in load_scenario(scenario).runs:
@@ -204,13 +204,13 @@ def production_params(solver: str, scenario: str = "paper") -> dict:
     round eleven IPOPT at its own barrier); ``fatrop``: fatrop with its defaults; ``ipopt``: the default planner (IPOPT with its
     early stop)."""
     if solver == "paper":
-        from .scenario import load_scenario
-        from .params import thaw
+        from ..runs.scenario import load_scenario
+        from ..params import thaw
 
         config = load_scenario(scenario).runs[0].config
         return {"merge": thaw(config.merge_params), "through": thaw(config.through_params)}
     if solver == "fatrop":
-        from .model.stage_planner import FATROP_PLANNER
+        from ..model.stage_planner import FATROP_PLANNER
 
         return {"merge": {"planner": dict(FATROP_PLANNER)}, "through": {"planner": dict(FATROP_PLANNER)}}
     return {"merge": {}, "through": {}}
@@ -274,8 +274,8 @@ def _solvers(role: str, params) -> dict:
     The NLP does not depend on the risk threshold ``rho`` (:meth:`.model.planner.Planner.shared`),
     which the paper scenario draws per run: the planners are built once for all thresholds, and
     only the driver, whose verdicts take the record's ``rho``, is made per run."""
-    from .model.driver import CEIDriver
-    from .model.planner import Planner
+    from ..model.driver import CEIDriver
+    from ..model.planner import Planner
 
     key = (role, replace(params, rho=1.0))
     if key not in _SOLVERS:

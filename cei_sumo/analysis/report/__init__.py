@@ -12,7 +12,7 @@ __all__ = ["ReportInputError", "load_results", "build_report"]
 
 
 def build_report(*args, **kwargs):
-    """See :func:`cei_sumo.report.build.build_report`."""
+    """See :func:`cei_sumo.analysis.report.build.build_report`."""
     from .build import build_report as _build
 
     return _build(*args, **kwargs)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrics import TTC_WINDOW_S
+from ...runs.metrics import TTC_WINDOW_S
 from .stats import mean_interval, wilson_interval
 
 MERGE_COLOUR = "tab:orange"
@@ -112,7 +112,7 @@ def fig6_ttc(ttc: pd.DataFrame, groups: list[str], gaps: list[float], dvs: list[
     over the runs whose gap is closing at that instant (TTC finite); ``k/n`` in each panel is
     the number of behind-merges that close at some instant of the window / all behind-merges.
 
-    ``ttc``: :meth:`~cei_sumo.report.data.Results.behind_ttc` (one row per run and ``sample``);
+    ``ttc``: :meth:`~cei_sumo.analysis.report.data.Results.behind_ttc` (one row per run and ``sample``);
     ``relaxed``: ``(group, gap, dv) -> (relaxed, behind-merges)``, added to each panel's note."""
     plt = _plt()
     fig, axes = plt.subplots(len(gaps), len(dvs), figsize=(3.0 * len(dvs) + 1, 2.4 * len(gaps) + 0.6),

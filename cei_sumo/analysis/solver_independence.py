@@ -3,7 +3,7 @@
 The paper scenario's runs (``scenarios/paper.toml``, its seeds and risk thresholds) of the nine
 conditions, the first ``--seeds`` repetitions of each, are run twice: with the scenario's own
 drivers (production) and with the same drivers whose planner is the optimality benchmark's
-reference (:data:`cei_sumo.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-10 or the
+reference (:data:`cei_sumo.analysis.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-10 or the
 scenario's tolerance when that is tighter, complementarity products below 1e-13 or the scenario's
 bound when that is tighter, no acceptable-level stop, IPOPT's own gradient-based
 scaling and monotone barrier update, eq. 1 unscaled, no unconverged fallback; the caps, the
@@ -39,7 +39,7 @@ OUTCOME_FIELDS = ("merged_first", "headway_at_crossing_m", "collision", "wall_ti
 def reference_planner(planner: dict) -> dict:
     """A scenario's planner table with the optimality benchmark's reference solver (module docstring)."""
     from .optimality import reference_complementarity_tol, reference_tol
-    from .params import IPOPT_NLP, DriverParams, override
+    from ..params import IPOPT_NLP, DriverParams, override
 
     production = override(DriverParams(), {"planner": planner}).planner  # unset: the solver's default
     return dict(planner, **IPOPT_NLP, tol=reference_tol(production.tol),
@@ -60,8 +60,8 @@ def same_outcome(a: dict, b: dict) -> bool:
 
 def _run(job: tuple) -> tuple[str, str, dict]:
     """One run ``(run_id, RunConfig, reference)``: its id, which drivers, its :data:`OUTCOME_FIELDS`."""
-    from .params import freeze, thaw
-    from .simulation import run
+    from ..params import freeze, thaw
+    from ..runs.simulation import run
 
     run_id, config, reference = job
     if reference:
@@ -84,7 +84,7 @@ def _cell(outcome: dict) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .scenario import load_scenario
+    from ..runs.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     runs = [r for r in scenario.runs if r.repetition < args.seeds]

@@ -1,6 +1,6 @@
 """Read batch results folders for the report: summary rows, model groups, traces.
 
-A results folder is what ``cei-sumo batch`` writes (:class:`cei_sumo.batch.ResultStore`):
+A results folder is what ``cei-sumo batch`` writes (:class:`cei_sumo.runs.batch.ResultStore`):
 ``summary.parquet`` (one row per run, done or failed), ``ttc_after_crossing.parquet`` (the TTC
 series after each crossing, Fig. 6; newer batches) and ``runs/<run_id>.parquet`` (traces; not
 committed).
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrics import (FLAGS_OR_NULL, THROUGH_SPEED_TOLERANCE_MPS, TTC_SERIES_EVERY_S, TTC_WINDOW_S,
+from ...runs.metrics import (FLAGS_OR_NULL, THROUGH_SPEED_TOLERANCE_MPS, TTC_SERIES_EVERY_S, TTC_WINDOW_S,
                        ttc_series_after_crossing)
 
 REQUIRED_COLUMNS = ("run_id", "status", "gap_m", "dv_kmh", "merged", "merged_first", "headway_at_crossing_m")
@@ -92,7 +92,7 @@ class Results:
         of behind-merges that have none.
 
         From the folder's ``ttc_after_crossing.parquet`` when it holds the run, else computed from the
-        run's trace with the same :func:`cei_sumo.metrics.ttc_series_after_crossing` (``computed``:
+        run's trace with the same :func:`cei_sumo.runs.metrics.ttc_series_after_crossing` (``computed``:
         run index -> series already computed from it). Columns :data:`TTC_SERIES_COLUMNS`.
         """
         ok = self.ok

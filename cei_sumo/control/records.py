@@ -1,4 +1,4 @@
-"""What the plugin records per merge, and when it hands a vehicle back (:mod:`cei_sumo.plugin`)."""
+"""What the plugin records per merge, and when it hands a vehicle back (:mod:`cei_sumo.control.plugin`)."""
 
 from __future__ import annotations
 
