@@ -6,7 +6,7 @@ Pinned here:
   cost and the risk rows are equal, and its dynamics rows vanish;
 - it converges to the tightly converged IPOPT reference's optimum of the paper's merging
   problem (where the production IPOPT planner's early stop does not);
-- ``Planner.shared`` builds it when ``planner.solver`` says so, and a driver plans with it;
+- ``shared_planner`` builds it when ``planner.solver`` says so, and a driver plans with it;
 - a bad solver name and input blocks are refused.
 """
 
@@ -22,6 +22,7 @@ import pytest
 from cei_sumo.model import vehicle
 from cei_sumo.model.driver import CEIDriver
 from cei_sumo.model.planner import Planner
+from cei_sumo.model.planners import shared_planner
 from cei_sumo.model.stage_planner import StagePlanner
 from cei_sumo.analysis.optimality import REFERENCE_IPOPT
 from cei_sumo.params import MU_INIT_FATROP, PlannerParams, override
@@ -206,9 +207,9 @@ def test_the_initial_barrier_is_the_solvers_unless_set():
 
 
 def test_shared_builds_the_solver_the_parameters_name_and_a_driver_plans_with_it(stage):
-    pl = Planner.shared(FATROP)
+    pl = shared_planner(FATROP)
     assert isinstance(pl, StagePlanner)
-    assert type(Planner.shared(MERGE)) is Planner
+    assert type(shared_planner(MERGE)) is Planner
     driver = CEIDriver(FATROP, np.random.default_rng(0), VD)
     assert driver.planner is pl
     own = np.array([LW + 0.05, 170.0, math.pi / 2, VD - 20 / 3.6])

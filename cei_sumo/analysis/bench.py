@@ -49,7 +49,7 @@ def _peak_rss_mb() -> float:
 def bench_planner(args: argparse.Namespace) -> int:
     from ..model.belief import believe
     from ..model.driver import CEIDriver
-    from ..model.planner import Planner
+    from ..model.planners import shared_planner
     from ..model.vehicle import step as vehicle_step
     from .optimality import describe, production_params
     from ..params import DriverParams, override
@@ -60,7 +60,7 @@ def bench_planner(args: argparse.Namespace) -> int:
     for line in describe(roles):
         print(line)
     t0 = time.perf_counter()
-    Planner.shared(merge_planner)  # built once, as a run builds it (and reused by the runs below)
+    shared_planner(merge_planner)  # built once, as a run builds it (and reused by the runs below)
     print(f"planner build (merging driver, 350 inputs): {time.perf_counter() - t0:.2f} s")
 
     replans, solves, evals, sim_s, wall_s = [], [], [], 0.0, 0.0

@@ -276,10 +276,11 @@ def _solvers(role: str, params) -> dict:
     only the driver, whose verdicts take the record's ``rho``, is made per run."""
     from ..model.driver import CEIDriver
     from ..model.planner import Planner
+    from ..model.planners import shared_planner
 
     key = (role, replace(params, rho=1.0))
     if key not in _SOLVERS:
-        production = Planner.shared(params)
+        production = shared_planner(params)
         solvers = {"production": production,
                    "reference": Planner(ipopt(params), ipopt_options=reference_ipopt(params))}
         # IPOPT at the production tolerance is the reference itself when the production solver

@@ -266,7 +266,7 @@ class CEIPlugin:
                 self._arm_areas.setdefault(e, []).append(i)
         self._merge_edges = {a.merge_edge_id: i for i, a in enumerate(self.areas)}
         self._perceived = [frozenset(a.perceived_edges) for a in self.areas]
-        from ..model.planner import Planner
+        from ..model.planners import shared_planner
 
         for i, area in enumerate(self.areas):
             for role in ("merge", "through"):
@@ -274,7 +274,7 @@ class CEIPlugin:
                                     desired_speed_mps=self.desired_speed_mps)
                 base = override(base, self._overrides[role], where=f"{role}_params")
                 self._params[(i, role)] = replace(base, track=area.track())
-            Planner.shared(self._params[(i, "merge")], self.bridge.step_s, n_others=self.max_others)  # built now
+            shared_planner(self._params[(i, "merge")], self.bridge.step_s, n_others=self.max_others)  # built now
         if self.show:
             from ..sumo.view import MergeView, ViewOptions
 

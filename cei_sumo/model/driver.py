@@ -34,6 +34,7 @@ from ..params import STEP_S, DriverParams
 from .belief import Belief, believe
 from .communication import Observer
 from .planner import ACCEPTED_STATUSES, Planner
+from .planners import shared_planner
 from .risk import risk_per_point
 from .vehicle import CasadiRollouts, clipped_step, pursuit_inputs
 
@@ -56,7 +57,7 @@ class CEIDriver:
 
     ``rng`` seeds the driver's observation noise (a run spawns one stream per driver).
     ``other_initial_speed_mps`` fills the observation memory at the start (SPEC section 3).
-    The NLP is built once per process for each parameter set (:meth:`Planner.shared`); a
+    The NLP is built once per process for each parameter set (:func:`.planners.shared_planner`); a
     prebuilt ``planner`` for the same parameters may also be passed in.
     """
 
@@ -73,7 +74,7 @@ class CEIDriver:
         self._retry_delay_steps = int(round(params.planner.retry_delay_s / step_s))
         """``planner.retry_delay_s`` in steps: a failed replan is retried this many steps later (0: every step)."""
         self.observer = Observer(params.communication, rng, other_initial_speed_mps, step_s)
-        self.planner = planner if planner is not None else Planner.shared(params, step_s)
+        self.planner = planner if planner is not None else shared_planner(params, step_s)
         self.n_points = self.planner.n_points
         self.t_s = self.planner.t_s
         self.rollouts = CasadiRollouts(params.vehicle, params.pure_pursuit, self.n_points, step_s)

@@ -36,6 +36,7 @@ from .belief import Belief, believe
 from .communication import Observer
 from .driver import CEIDriver
 from .planner import Planner
+from .planners import shared_planner
 from .risk import collision_per_point, lane_crossing_risk, road_boundary_risk
 
 DEFAULT_MAX_OTHERS = 3
@@ -81,7 +82,7 @@ class MultiCEIDriver(CEIDriver):
 
     def __init__(self, params: DriverParams, rng: np.random.Generator, step_s: float = STEP_S,
                  max_others: int = DEFAULT_MAX_OTHERS, planner: Planner | None = None):
-        planner = planner if planner is not None else Planner.shared(params, step_s, n_others=max_others)
+        planner = planner if planner is not None else shared_planner(params, step_s, n_others=max_others)
         if planner.n_others != max_others:
             raise ValueError(f"planner: expected {max_others} other-vehicle slots, got {planner.n_others}")
         self._rng = rng

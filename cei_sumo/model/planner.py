@@ -179,25 +179,21 @@ class Planner:
 
     @classmethod
     def shared(cls, params: DriverParams, step_s: float = STEP_S, n_others: int = 1) -> "Planner":
-        """A planner for these parameters, built once per process and then reused.
+        """A planner of this class for these parameters, built once per process and then reused.
 
         The NLP does not depend on ``rho`` (the bound is a parameter of each solve), so
         drivers that differ only in their risk threshold share one build. A planner keeps no
         state between solves that affects results (warm starts are passed in by the
         driver), so reuse does not change any run's outcome. ``n_others``: see :meth:`__init__`.
 
-        The solver is the one ``planner.solver`` names (``fatrop``: :class:`.stage_planner.StagePlanner`);
-        a ``Planner`` built directly is always IPOPT (the optimality benchmark's reference).
+        Drivers take the solver that ``planner.solver`` names through
+        :func:`.planners.shared_planner`; ``Planner.shared`` itself always builds this class
+        (``Planner``: IPOPT, the optimality benchmark's reference).
         """
-        key = (replace(params, rho=1.0), step_s, n_others)
+        key = (cls, replace(params, rho=1.0), step_s, n_others)
         planner = _SHARED.get(key)
         if planner is None:
-            kind = cls
-            if params.planner.solver == "fatrop":
-                from .stage_planner import StagePlanner
-
-                kind = StagePlanner
-            planner = _SHARED[key] = kind(params, step_s, n_others)
+            planner = _SHARED[key] = cls(params, step_s, n_others)
         return planner
 
     def __init__(self, params: DriverParams, step_s: float = STEP_S, n_others: int = 1,
