@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..runs.metrics import time_to_collision_s as gap_ttc_s
+from .records import gap_ttc_s
 
 
 def select_others(own_id: str, own: np.ndarray, candidates: dict, lane_width_m: float, k: int,

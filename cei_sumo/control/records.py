@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 
 TTC_WINDOW_S = 3.0
 """How long after the lane crossing the time to collision is watched, s."""
@@ -12,6 +14,13 @@ NEAR_MISS_GAP_M = 5.0
 """A merge is a near miss when a bumper-to-bumper gap at the crossing is below this, m ..."""
 NEAR_MISS_TTC_S = 1.5
 """... or the time to collision within ``TTC_WINDOW_S`` after it falls below this, s."""
+
+
+def gap_ttc_s(gap_m: np.ndarray, closing_speed_mps: np.ndarray) -> np.ndarray:
+    """Time to collision: bumper-to-bumper gap over closing speed; ``inf`` when the gap is not
+    closing (arrays or scalars), s."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(closing_speed_mps > 0, gap_m / closing_speed_mps, np.inf)
 
 
 def is_near_miss(leader_gap_m: float, follower_gap_m: float, ttc_min_s: float) -> bool:

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..model.geometry import vehicles_collide
+from ..control.records import gap_ttc_s as time_to_collision_s
 from ..params import TrackParams, VehicleParams
 
 TTC_WINDOW_S = 2.0
@@ -55,12 +56,6 @@ def crossings(x: np.ndarray, boundary_m: float) -> tuple[np.ndarray, np.ndarray]
     into_through = np.flatnonzero(inside_merge[:-1] & ~inside_merge[1:])
     back_to_merge = np.flatnonzero(~inside_merge[:-1] & inside_merge[1:])
     return into_through, back_to_merge
-
-
-def time_to_collision_s(gap_m: np.ndarray, closing_speed_mps: np.ndarray) -> np.ndarray:
-    """Bumper-to-bumper gap over closing speed; ``inf`` when the gap is not closing."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(closing_speed_mps > 0, gap_m / closing_speed_mps, np.inf)
 
 
 @dataclass(frozen=True)

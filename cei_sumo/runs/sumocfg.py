@@ -6,7 +6,7 @@ end), with these options added (SPEC section 9): ``--step-length 0.02`` (the CEI
 ``--seed``. :class:`~cei_sumo.control.plugin.CEIPlugin` finds the merge areas of the network itself and
 drives the vehicles of vType ``T`` (the concrete type, also when drawn from a
 ``vTypeDistribution``), or a seeded share of them: vehicle ``id`` is driven when
-``U(seed, crc32(id)) < share`` (:func:`chosen`), the same draw whatever else runs.
+``U(seed, crc32(id)) < share`` (:func:`~cei_sumo.control.selection.chosen`), the same draw whatever else runs.
 
 Bad input raises :class:`TrafficInputError` (one line: the file, the field, the value): a missing
 configuration or a file it names, a vType that no vehicle, flow, trip or ``vTypeDistribution``
@@ -16,11 +16,10 @@ of the route and additional files uses, a share outside ``[0, 1]``.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+from ..control.selection import chosen  # noqa: F401  (its home before control/selection.py)
 
 
 class TrafficInputError(ValueError):
@@ -106,13 +105,3 @@ def check_request(cfg: SumoConfig, vtype: str, share: float) -> None:
         known = ", ".join(sorted(t for t, n in users.items() if n)) or "none"
         raise TrafficInputError(f"{cfg.path}: --cei-vtype: no vehicle, flow, trip or vTypeDistribution uses "
                                 f"vType {vtype!r} (used: {known})")
-
-
-def chosen(vehicle_id: str, share: float, seed: int) -> bool:
-    """Whether a vehicle of the CEI vType is driven at this share: a seeded uniform draw per
-    vehicle id, so the vehicles chosen at share 0.25 are among those chosen at 0.5 (same seed)."""
-    if share >= 1.0:
-        return True
-    if share <= 0.0:
-        return False
-    return bool(np.random.default_rng([int(seed) % 2**32, zlib.crc32(vehicle_id.encode())]).random() < share)

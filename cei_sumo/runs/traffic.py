@@ -61,79 +61,12 @@ import numpy as np
 import pandas as pd
 
 from ..params import DESIRED_SPEED_MPS, STEP_S
+from ..params import thaw as _thaw
 from ..control import baseline
 from ..sumo.bridge import SumoBridge
 from ..control.records import is_near_miss
-from ..resources import network_path
 from ..sumo.network import read_merge_network
-
-try:
-    import tomllib
-except ImportError:  # Python 3.10
-    import tomli as tomllib
-
-
-@dataclass(frozen=True)
-class TrafficConfig:
-    """A traffic scenario; see the module docstring."""
-
-    network: str = str(network_path("onramp"))
-    duration_s: float = 330.0
-    warmup_s: float = 30.0
-    seed: int = 0
-    step_s: float = STEP_S
-    lane_change_model: str = "LC2013"
-    through_veh_per_h: float = 1800.0
-    ramp_veh_per_h: float = 600.0
-    cei_every: int = 10
-    cei_share: float | None = None
-    """A seeded share of the ramp vehicles is CEI (:func:`cei_sumo.runs.sumocfg.chosen` on the id), instead
-    of every ``cei_every``-th; nested across shares for one seed."""
-    arrivals: str = "even"
-    """``even`` (evenly spaced) or ``poisson`` (exponential headways drawn from the seed; the same
-    arrivals whatever the CEI share: common random numbers)."""
-    vtype: tuple = (("sigma", 0.5),)
-    cei: tuple = ()
-    through_route: tuple = ("up", "acc", "down")
-    ramp_route: tuple = ("ramp", "acc", "down")
-
-    def validate(self) -> None:
-        checks = [
-            ("duration_s", self.duration_s > 0, "a duration > 0 s"),
-            ("warmup_s", 0 <= self.warmup_s < self.duration_s, "a warm-up in [0, duration_s) s"),
-            ("lane_change_model", self.lane_change_model in ("LC2013", "SL2015"), "LC2013 or SL2015"),
-            ("through_veh_per_h", self.through_veh_per_h >= 0, "a flow >= 0 veh/h"),
-            ("ramp_veh_per_h", self.ramp_veh_per_h >= 0, "a flow >= 0 veh/h"),
-            ("cei_every", isinstance(self.cei_every, int) and self.cei_every >= 0, "an integer >= 0"),
-            ("cei_share", self.cei_share is None or (isinstance(self.cei_share, (int, float))
-                                                     and 0.0 <= self.cei_share <= 1.0), "a share in [0, 1]"),
-            ("arrivals", self.arrivals in ("even", "poisson"), "'even' or 'poisson'"),
-        ]
-        for name, ok, expected in checks:
-            if not ok:
-                raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
-        unknown = set(dict(self.cei)) - {"max_others", "take_over_y_m", "perception_range_m", "seed",
-                                         "merge_params", "through_params"}
-        if unknown:
-            raise ValueError(f"cei: unknown option(s) {sorted(unknown)} (expected max_others, take_over_y_m, "
-                             "perception_range_m)")
-
-
-def load_traffic(path: str | Path) -> TrafficConfig:
-    """Parse a traffic scenario file (module docstring); relative networks are relative to it.
-
-    The keys are validated as a traffic study's cell is (:func:`cei_sumo.runs.traffic_study.traffic_config`);
-    a bad one raises ``ValueError("<file>: <key>: <what was expected>, got <value>")``.
-    """
-    from .scenario import _Bad
-    from .traffic_study import traffic_config
-
-    path = Path(path)
-    try:
-        return traffic_config(tomllib.loads(path.read_text()), path.parent)[0]
-    except _Bad as exc:
-        raise ValueError(f"{path}: {exc}") from None
-
+from .traffic_file import TrafficConfig, load_traffic  # noqa: F401
 
 def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float, arrivals: str = "even",
                 seed: int = 0, stream: int = 0) -> np.ndarray:
@@ -159,7 +92,7 @@ def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
     # car following neither brakes nor accelerates away from it at the hand-back)
     cei = {"id": "cei", **common, "length": 4.4, "width": 1.8, "accel": 1.5, "decel": 6.0, "color": "255,140,0",
            "speedFactor": 1.0, "maxSpeed": DESIRED_SPEED_MPS}
-    from .sumocfg import chosen
+    from ..control.selection import chosen
 
     through = _departures(config.through_veh_per_h, config.duration_s, 0.0, config.arrivals, config.seed, 0)
     events = [(t, f'<vehicle id="through.{i}" type="car" route="through" depart="{t:.2f}" departLane="best" '
@@ -239,8 +172,6 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
         try:
             if use_cei and n_cei:
                 from ..control.plugin import CEIPlugin
-
-                from .scenario import _thaw
 
                 opts = dict(config.cei)
                 for role in ("merge_params", "through_params"):  # CEI drivers' parameters (frozen tables)

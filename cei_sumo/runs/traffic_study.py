@@ -48,35 +48,16 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from ..params import DriverParams, override
-from .scenario import (CELL_WIDTH, REP_WIDTH, Scenario, _Bad, _flatten_grid, _integer, _known, _labellers, _number, _set_path,
-                       _string, _table, content_hash, derive_seed)
-from .traffic import TrafficConfig
+from .parsing import (CELL_WIDTH, REP_WIDTH, Scenario, _Bad, _flatten_grid, _integer, _known, _labellers, _set_path,
+                      _string, _table, content_hash, derive_seed)
+from .traffic_file import RUN_KEYS, TrafficConfig, _thaw, traffic_config
 
-RUN_KEYS = ("seed", "network", "duration_s", "warmup_s", "lane_change_model", "flows", "vtype", "cei", "routes")
-"""The keys of one traffic run (``cei-sumo traffic FILE``, :func:`cei_sumo.runs.traffic.load_traffic`)."""
 GRID_FORBIDDEN = ("kind", "name", "description", "repetitions", "grid")
 TOP_KEYS = GRID_FORBIDDEN + RUN_KEYS
-
-
-def _a_number(key: str, v: Any) -> Any:
-    """``v`` as written (an integer flow stays one in the summary), once checked to be a number."""
-    _number(key, v)
-    return v
-
-
-FLOW_PARSERS = {"through_veh_per_h": _a_number, "ramp_veh_per_h": _a_number,
-                "cei_every": lambda k, v: _integer(k, v, 0), "cei_share": _a_number, "arrivals": _string}
-"""Type check of each ``[flows]`` key (ranges: :meth:`TrafficConfig.validate`)."""
-FLOW_KEYS = tuple(FLOW_PARSERS)
-CEI_KEYS = ("max_others", "take_over_y_m", "perception_range_m", "merge", "through")
-ROUTE_KEYS = ("through", "ramp")
 SHARE_KEYS = ("flows.cei_share", "flows.cei_every")
 """Grid keys that choose which ramp vehicles are CEI: they do not enter a run's seed."""
 PARAMETER_COLUMN = {"cei": "cei_options", "vtype": "vtype_options"}
 """Summary column of a config field whose name the run's outcome also uses (``cei``: whether CEI drove)."""
-_FIELD_KEY = {"through_veh_per_h": "flows.through_veh_per_h", "ramp_veh_per_h": "flows.ramp_veh_per_h",
-              "cei_every": "flows.cei_every", "cei_share": "flows.cei_share", "arrivals": "flows.arrivals"}
 
 
 def is_traffic(data: dict) -> bool:
@@ -121,84 +102,6 @@ class TrafficRunSpec:
         for path, value in self.cell_values:
             row[f"grid.{path}"] = value
         return row
-
-
-def _thaw(value: Any) -> Any:
-    if isinstance(value, tuple) and value and all(isinstance(x, tuple) and len(x) == 2 and isinstance(x[0], str)
-                                                  for x in value):
-        return {k: _thaw(v) for k, v in value}
-    return list(value) if isinstance(value, tuple) else value
-
-
-def _freeze(table: dict) -> tuple:
-    return tuple(sorted((k, _freeze(v) if isinstance(v, dict) else v) for k, v in table.items()))
-
-
-def _driver_overrides(key: str, table: Any) -> tuple:
-    table = _table(key, table)
-    if "is_merging" in table:
-        raise _Bad(f"{key}.is_merging", "cannot be overridden here (given by the role)")
-    try:
-        override(DriverParams(), table, where=key)
-    except ValueError as exc:
-        k, _, msg = str(exc).partition(": ")
-        raise _Bad(k, msg) from None
-    return _freeze(table)
-
-
-def traffic_config(data: dict, base_dir: Path) -> tuple[TrafficConfig, str]:
-    """One traffic run's table (:data:`RUN_KEYS`: a study's cell, or a ``cei-sumo traffic`` file)
-    -> a validated :class:`TrafficConfig` and the network's name; raises ``_Bad``."""
-    from ..resources import network_path
-    from ..control.baseline import validate_vtype
-
-    _known("", data, RUN_KEYS)
-    kw: dict = {"seed": _integer("seed", data.get("seed", 0), 0)}
-    for k in ("duration_s", "warmup_s"):
-        if k in data:
-            kw[k] = _number(k, data[k])  # ranges: TrafficConfig.validate
-    if "lane_change_model" in data:
-        kw["lane_change_model"] = _string("lane_change_model", data["lane_change_model"])
-    name = _string("network", data.get("network", "onramp"))
-    path = network_path(name, base_dir)
-    if not path.is_file():
-        raise _Bad("network", f"no such file: {path}")
-    kw["network"] = str(path)
-    flows = _table("flows", data.get("flows", {}))
-    _known("flows", flows, FLOW_KEYS)
-    if "cei_every" in flows and "cei_share" in flows:
-        raise _Bad("flows.cei_share", f"give flows.cei_every or flows.cei_share, not both, got {flows['cei_share']!r}")
-    for k, parse in FLOW_PARSERS.items():
-        if k in flows:
-            kw[k] = parse(f"flows.{k}", flows[k])
-    routes = _table("routes", data.get("routes", {}))
-    _known("routes", routes, ROUTE_KEYS)
-    for role in ROUTE_KEYS:
-        if role in routes:
-            edges = routes[role]
-            if not isinstance(edges, list) or not edges or not all(isinstance(e, str) for e in edges):
-                raise _Bad(f"routes.{role}", f"expected a list of edge ids, got {edges!r}")
-            kw[f"{role}_route"] = tuple(edges)
-    vtype = _table("vtype", data.get("vtype", {"sigma": 0.5}))
-    try:
-        validate_vtype(vtype, "vtype")
-    except ValueError as exc:
-        k, _, msg = str(exc).partition(": ")
-        raise _Bad(k, msg) from None
-    kw["vtype"] = _freeze(vtype)
-    cei = dict(_table("cei", data.get("cei", {})))
-    _known("cei", cei, CEI_KEYS)
-    for role in ("merge", "through"):
-        if role in cei:
-            cei[f"{role}_params"] = _driver_overrides(f"cei.{role}", cei.pop(role))
-    kw["cei"] = tuple(sorted(cei.items()))
-    config = TrafficConfig(**kw)
-    try:
-        config.validate()
-    except ValueError as exc:
-        k, _, msg = str(exc).partition(": ")
-        raise _Bad(_FIELD_KEY.get(k, k), msg) from None
-    return config, name
 
 
 def build(path: Path, data: dict, text: bytes) -> Scenario:
