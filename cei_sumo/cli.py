@@ -163,12 +163,17 @@ def _traffic(args: argparse.Namespace) -> int:
         if args.cei_vtype is None:
             raise InputError("--cei-vtype: required with --sumocfg (the vType whose vehicles CEI merging drives)")
         summary = run_sumocfg(args.sumocfg, args.cei_vtype, args.out, cei_share=args.cei_share, seed=args.seed,
-                              gui=args.gui, use_cei=not args.no_cei)
+                              gui=args.gui, use_cei=not args.no_cei, begin_s=args.begin, end_s=args.end,
+                              warmup_s=args.warmup if args.warmup is not None else 0.0)
         print(describe(summary))
         print(f"wrote {Path(args.out) / 'summary.json'} and {Path(args.out) / 'merges.parquet'}")
         return 0
     if args.cei_vtype is not None or args.cei_share != 1.0:
         raise InputError("--cei-vtype/--cei-share: only with --sumocfg (a traffic scenario sets its own CEI vehicles)")
+    for option, value in (("--begin", args.begin), ("--end", args.end), ("--warmup", args.warmup)):
+        if value is not None:
+            raise InputError(f"{option}: only with --sumocfg (a traffic scenario sets duration_s and warmup_s), "
+                             f"got {value!r}")
 
     args.scenario = str(scenario_path(args.scenario))
     if not Path(args.scenario).is_file():
@@ -287,6 +292,14 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--cei-share", type=float, default=1.0, metavar="F",
                     help="with --sumocfg: drive a seeded share F in [0, 1] of the vType's vehicles (default 1)")
     tr.add_argument("--seed", type=int, default=0, help="with --sumocfg: SUMO's and the drivers' seed (default 0)")
+    tr.add_argument("--begin", type=float, default=None, metavar="S",
+                    help="with --sumocfg: start at S seconds (default: the configuration's begin)")
+    tr.add_argument("--end", type=float, default=None, metavar="S",
+                    help="with --sumocfg: stop at S seconds (default: the configuration's end, else when "
+                         "the last vehicle has left)")
+    tr.add_argument("--warmup", type=float, default=None, metavar="S",
+                    help="with --sumocfg: the flow metrics count vehicles entering a merge area S seconds "
+                         "after the begin or later (default 0)")
     tr.add_argument("--out", default="results/traffic", help="output folder (default results/traffic)")
     tr.add_argument("--no-cei", action="store_true", help="leave the cei vehicles to SUMO's lane-change model")
     tr.add_argument("--gui", action="store_true", help="watch in sumo-gui (through TraCI)")

@@ -118,3 +118,61 @@ def test_teleports_are_counted_over_the_whole_run(tmp_path: Path) -> None:
 
     sumo_total = int(ET.parse(tmp_path / "user" / "stats.xml").getroot().find("teleports").get("total"))
     assert sumo_total >= 2 and s["teleports"] == sumo_total, (s["teleports"], sumo_total)
+
+
+@pytest.mark.sumo
+def test_a_route_error_during_the_run_is_one_line_exit_2_and_the_summary_is_kept(tmp_path: Path, capfd) -> None:
+    """A vehicle whose route does not fit the network (its edges are not connected) departs
+    during the run: SUMO stops; the command says which file, which vehicle and SUMO's message
+    in one line, exits with 2, and keeps the summary of the run so far, marked incomplete."""
+    cfg = user_scenario(tmp_path / "user", end_s=60.0)
+    routes = tmp_path / "user" / "r.rou.xml"
+    routes.write_text(routes.read_text().replace(
+        "</routes>", '  <vehicle id="wrongway" type="car" depart="25"><route edges="s1 up"/></vehicle>\n</routes>'))
+    cfg.write_text(cfg.read_text().replace("</configuration>", '  <processing><route-steps value="5"/></processing>\n'
+                                           "</configuration>"))
+    out = tmp_path / "out"
+    code = main(["traffic", "--sumocfg", str(cfg), "--cei-vtype", "merger", "--out", str(out)])
+    err = [line for line in capfd.readouterr().err.splitlines() if not line.startswith("Warning:")]
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"cei-sumo: error: {routes.resolve()}: vehicle wrongway: ") and "no valid route" in err[0]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False and "wrongway" in s["error"] and s["steps"] > 0  # the run up to the error
+
+
+@pytest.mark.sumo
+def test_summary_names_what_became_of_the_cei_vehicles_and_honours_begin_end_warmup(tmp_path: Path, capsys) -> None:
+    cfg = user_scenario(tmp_path / "user", end_s=70.0)
+    out = tmp_path / "out"
+    assert main(["traffic", "--sumocfg", str(cfg), "--cei-vtype", "merger", "--seed", "3", "--begin", "5",
+                 "--end", "45", "--warmup", "15", "--out", str(out)]) == 0
+    line = capsys.readouterr().out.splitlines()[0]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is True and s["steps"] == 2000  # 40 s from --begin 5 to --end 45
+    assert s["config"]["begin_s"] == 5.0 and s["config"]["end_s"] == 45.0 and s["config"]["warmup_s"] == 15.0
+    assert s["cei_vehicles_selected"] >= s["cei_vehicles_driven"] >= s["cei_merged"] >= 1
+    assert s["merges_stalled"] == 0 and s["merge_collisions"] == 0
+    for words in (f"{s['cei_vehicles_selected']} selected", f"{s['cei_vehicles_driven']} driven",
+                  f"{s['cei_merged']} merged by the model", f"{s['merges_stalled']} stalled", "0 collisions"):
+        assert words in line, (words, line)
+    # warm-up excluded: fewer vehicles in the flow metrics than entered the merge area
+    assert 0 < s["vehicles"] < s["vehicles_in_merge_area"]
+    # delays against the edge's own limit (33.33 m/s) and each vehicle's speedFactor: never the
+    # negative delays of a fixed 27.8 m/s reference (-0.56 s over this 94 m area at 33.33 m/s)
+    assert s["merge_area_speed_limit_mps"] == pytest.approx(33.33)
+    assert s["mean_delay_s"] > -0.1 and s["through_mean_delay_s"] > -0.1
+
+
+def test_warm_up_is_excluded_from_the_flow_metrics() -> None:
+    from cei_sumo.runs.flow import FlowCounter
+
+    c = FlowCounter("e", speed_limit_mps=30.0)
+    # "a" enters during the warm-up, "b" and "c" after it; "b" drives at its free-flow speed,
+    # "c" (speedFactor 0.9 -> 27 m/s) takes 1 s longer than 90 m at 27 m/s
+    c.entered, c.left = {"a": 5.0, "b": 20.0, "c": 30.0}, {"a": 8.0, "b": 23.0, "c": 30.0 + 90 / 27 + 1.0}
+    c.entry, c.v_ref = {"a": "ramp", "b": "through", "c": "ramp"}, {"a": 30.0, "b": 30.0, "c": 27.0}
+    m = c.metrics(90.0, warmup_s=10.0, end_s=100.0)
+    assert m["vehicles"] == 2 and m["ramp_vehicles"] == 1 and m["through_vehicles"] == 1
+    assert m["mean_delay_s"] == pytest.approx(0.5) and m["ramp_mean_delay_s"] == pytest.approx(1.0)
+    assert m["through_mean_delay_s"] == pytest.approx(0.0)
+    assert m["throughput_veh_per_h"] == pytest.approx(2 / (90 / 3600))

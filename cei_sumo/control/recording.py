@@ -77,3 +77,18 @@ class Recording:
             row.update(driver)
             rows.append(row)
         return rows
+
+    def counts(self) -> dict[str, int]:
+        """How the plugin's vehicles fared so far: ``selected`` (chosen for CEI driving),
+        ``driven`` (taken over at least once), ``merged`` (merges made by the model: merging
+        vehicles whose lane crossing happened while driven, not handed back as stalled),
+        ``stalled`` (merging vehicles handed to SUMO after standing ``stall_s``) and
+        ``collisions`` (take-overs with an overlap, ``MergeRecord.collision_with``)."""
+        recs = self.merge_records
+        merging = [r for r in recs if r.role == "merge"]
+        return {"selected": len(self.selected),
+                "driven": len({r.vehicle_id for r in recs}),
+                "merged": len({r.vehicle_id for r in merging
+                               if r.crossing_t_s == r.crossing_t_s and r.hand_back_reason != "stalled"}),
+                "stalled": sum(1 for r in merging if r.hand_back_reason == "stalled"),
+                "collisions": sum(1 for r in recs if r.collision_with)}

@@ -38,13 +38,26 @@ warm-up and leaving it before the end:
 
 - ``throughput_veh_per_h``: vehicles leaving the merge area per hour (after the warm-up);
 - ``mean_speed_mps``: space-mean speed, ``n l_ml / sum(travel times)``;
-- ``mean_delay_s``: mean travel time minus ``l_ml / v_ref``, ``v_ref`` = the desired speed
-  (27.8 m/s): the time lost against crossing the merge area at 100 km/h;
+- ``mean_delay_s``: mean travel time minus ``l_ml / v_ref``, ``v_ref`` = the vehicle's
+  free-flow speed there: the edge's own speed limit times its ``speedFactor``, at most its
+  ``maxSpeed`` (:mod:`.flow`);
 - the same per class, by where a vehicle enters the merge edge (``ramp_``: in the merge lane,
   ``through_``: in any other lane; not by its id), and with ``--sumocfg`` per merge area
   (``areas``); SUMO's collisions and teleports, and the
   run's speed: ``steps_per_s``, ``real_time_factor`` (planner build time excluded, reported
-  as ``planner_build_s``).
+  as ``planner_build_s``);
+- what became of the CEI vehicles (over the whole run, warm-up included):
+  ``cei_vehicles_selected`` (chosen for CEI driving: of vType ``cei``, at the share),
+  ``cei_vehicles_driven`` (taken over in a merge area at least once), ``cei_merged`` (merges
+  made by the model: the lane crossing happened while CEI drove; stalls not counted),
+  ``merges_stalled`` (handed to SUMO after standing ``stall_s`` in the merge lane: SUMO's
+  merges, counted, not hidden), ``merge_collisions``;
+- ``complete``: ``false`` when SUMO stopped the run early (a route that does not fit its
+  network, a vehicle SUMO cannot insert; ``error`` holds the one line, :mod:`.stepping`):
+  the summary then covers the run up to the error.
+
+While it runs, a progress bar on stderr (when it is a terminal) shows the simulated time, the
+CEI vehicles driven / merged / stalled and the real-time factor (:mod:`.stepping`).
 """
 
 from __future__ import annotations
@@ -54,7 +67,6 @@ import json
 import math
 import tempfile
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +78,11 @@ from ..control import baseline
 from ..sumo.bridge import SumoBridge
 from ..control.records import is_near_miss
 from ..sumo.network import read_merge_network
+from .flow import FlowCounter
+from .stepping import Stepped, SumoRunError, run_error, step, sumo_errors  # noqa: F401
+from .sumocfg import TrafficInputError
 from .traffic_file import TrafficConfig, load_traffic  # noqa: F401
+
 
 def _departures(rate_veh_per_h: float, duration_s: float, offset_s: float, arrivals: str = "even",
                 seed: int = 0, stream: int = 0) -> np.ndarray:
@@ -116,144 +132,6 @@ def write_routes(config: TrafficConfig, path: Path) -> tuple[Path, int]:
     return path, n_cei
 
 
-@dataclass
-class FlowCounter:
-    """Entry and exit times of vehicles on the merge edge (the merge area), and where each
-    entered: ``ramp`` (in the merge lane, SUMO lane index 0) or ``through`` (any other lane)."""
-
-    edge_id: str
-    entered: dict = field(default_factory=dict)
-    left: dict = field(default_factory=dict)
-    entry: dict = field(default_factory=dict)
-    _present: set = field(default_factory=set)
-
-    def update(self, api, t: float) -> None:
-        now = set(api.edge.getLastStepVehicleIDs(self.edge_id))
-        for vid in now - self._present:
-            self.entered.setdefault(vid, t)
-            self.entry.setdefault(vid, "ramp" if api.vehicle.getLaneIndex(vid) == 0 else "through")
-        for vid in self._present - now:
-            self.left.setdefault(vid, t)
-        self._present = now
-
-    def metrics(self, length_m: float, warmup_s: float, end_s: float, v_ref: float) -> dict:
-        out = {}
-        done = {v: (self.entered[v], self.left[v]) for v in self.left if v in self.entered and self.entered[v] >= warmup_s}
-        span_h = (end_s - warmup_s) / 3600.0
-        for cls, pred in (("", lambda v: True), ("through_", lambda v: self.entry.get(v) == "through"),
-                          ("ramp_", lambda v: self.entry.get(v) == "ramp")):
-            tt = np.array([b - a for v, (a, b) in done.items() if pred(v)])
-            out[f"{cls}vehicles"] = int(tt.size)
-            out[f"{cls}throughput_veh_per_h"] = float(sum(1 for v in self.left if pred(v) and self.left[v] >= warmup_s) / span_h)
-            out[f"{cls}mean_speed_mps"] = float(tt.size * length_m / tt.sum()) if tt.size else math.nan
-            out[f"{cls}mean_delay_s"] = float((tt - length_m / v_ref).mean()) if tt.size else math.nan
-        return out
-
-
-def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_cei: bool = True,
-                gui: bool = False) -> dict:
-    """Run one traffic scenario; returns (and with ``out_dir`` writes) its summary."""
-    config.validate()
-    frame = read_merge_network(config.network)
-    out = Path(out_dir) if out_dir is not None else None
-    # the route file must outlive SUMO, which reads it while it runs; without out_dir it lives
-    # in a temporary directory removed afterwards
-    with contextlib.ExitStack() as stack:
-        work = out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cei-traffic-")))
-        work.mkdir(parents=True, exist_ok=True)
-        routes, n_cei = write_routes(config, work / "traffic.rou.xml")
-        bridge = SumoBridge(frame, gui=gui, step_s=config.step_s, seed=config.seed % 2**31, route_files=[str(routes)],
-                            extra_args=["--collision.mingap-factor", "0",  # a collision = an overlap
-                                        "--end", repr(config.duration_s),
-                                        *baseline.sumo_options({config.lane_change_model})])
-        bridge.start()
-        api = bridge.api
-        plugin, build_s = None, 0.0
-        try:
-            if use_cei and n_cei:
-                from ..control.plugin import CEIPlugin
-
-                opts = dict(config.cei)
-                for role in ("merge_params", "through_params"):  # CEI drivers' parameters (frozen tables)
-                    if role in opts:
-                        opts[role] = _thaw(opts[role])
-                opts.setdefault("show", gui)  # sumo-gui: draw the CEI drivers' plans, beliefs and risk
-                t0 = time.perf_counter()
-                plugin = CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
-                build_s = time.perf_counter() - t0
-            counter = FlowCounter(frame.merge_edge_id)
-            n_steps = int(round(config.duration_s / config.step_s))
-            stepped = _step(api, [counter], lambda steps: steps < n_steps)
-            if plugin is not None:
-                plugin.detach()
-        finally:
-            bridge.close()
-    summary = {
-        "config": {k: (dict(v) if k in ("vtype", "cei") else v) for k, v in config.__dict__.items()},
-        "cei": bool(use_cei and n_cei),
-        "cei_vehicles": n_cei,
-        **stepped.summary(counter, frame.merge_lane_length_m, config.duration_s, build_s),
-    }
-    summary.update(counter.metrics(frame.merge_lane_length_m, config.warmup_s, config.duration_s, DESIRED_SPEED_MPS))
-    merges = _merge_summary(summary, plugin)
-    if out is not None:
-        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
-        merges.to_parquet(out / "merges.parquet", index=False)
-    return summary | {"merge_rows": merges}
-
-
-@dataclass(frozen=True)
-class _Stepped:
-    """What :func:`_step` saw of SUMO over a run."""
-
-    steps: int
-    wall_s: float
-    departed: int
-    collision_pairs: dict
-    """``(collider, victim) -> time (s)`` of SUMO's first report of each pair."""
-    teleports: int
-    cpu_s: float = math.nan
-    """CPU time of the stepping loop (SUMO, the plugin as its step listener, the counters), s."""
-
-    def summary(self, counter: "FlowCounter", area_length_m: float, simulated_s: float, build_s: float) -> dict:
-        """The summary entries of a traffic run about SUMO and speed (``counter``: the first area's)."""
-        wall = self.wall_s
-        return {
-            "vehicles_inserted": int(self.departed),
-            "vehicles_in_merge_area": len(counter.entered),
-            "steps": self.steps,
-            "wall_s": wall,
-            "steps_per_s": self.steps / wall if wall > 0 else math.nan,
-            "real_time_factor": simulated_s / wall if wall > 0 else math.nan,
-            "planner_build_s": build_s,
-            "sumo_collisions": len(self.collision_pairs),
-            "sumo_collision_pairs": [f"{a}/{b}@{t}" for (a, b), t in self.collision_pairs.items()],
-            "teleports": int(self.teleports),
-            "merge_area_length_m": area_length_m,
-            "cpu_s": self.cpu_s,
-        }
-
-
-def _step(api, counters: list, more) -> _Stepped:
-    """Step SUMO while ``more(steps so far)``: flow counters updated, collisions and departures
-    counted, every step (one loop for :func:`run_traffic` and :func:`run_sumocfg`)."""
-    pairs: dict = {}
-    departed = steps = teleports = 0
-    t0, cpu0 = time.perf_counter(), time.process_time()
-    while more(steps):
-        api.simulationStep()
-        steps += 1
-        t = api.simulation.getTime()
-        for c in counters:
-            c.update(api, t)
-        for c in api.simulation.getCollisions():
-            pairs.setdefault((c.collider, c.victim), round(t, 2))
-        departed += api.simulation.getDepartedNumber()
-        teleports += api.simulation.getStartingTeleportNumber()  # those starting in this step
-    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
-    return _Stepped(steps, wall, departed, pairs, teleports, cpu)
-
-
 def _cpu_summary(summary: dict, plugin) -> None:
     """Where the CPU time of the stepping loop went (``cpu_<phase>_s``, :attr:`CEIPlugin.cpu`;
     ``cpu_sumo_s``: the rest, SUMO's own step and the flow counters) and how many drivers
@@ -296,73 +174,190 @@ def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
     return merges
 
 
+
+
+def _cei_summary(summary: dict, plugin) -> None:
+    """What became of the CEI vehicles (:meth:`~cei_sumo.control.plugin.CEIPlugin.counts`):
+    ``cei_vehicles_selected``, ``cei_vehicles_driven``, ``cei_merged`` (merges made by the
+    model, stalls not counted), ``merges_stalled``, ``merge_collisions``; zeros without CEI."""
+    c = plugin.counts() if plugin is not None else {}
+    summary["cei_vehicles_selected"] = int(c.get("selected", 0))
+    summary["cei_vehicles_driven"] = int(c.get("driven", 0))
+    summary["cei_merged"] = int(c.get("merged", 0))
+    summary["merges_stalled"] = int(c.get("stalled", 0))
+    summary["merge_collisions"] = int(c.get("collisions", 0))
+
+
+def _drive(bridge: SumoBridge, counters: list, more, make_plugin, total_s: float | None, progress: bool | None):
+    """Start SUMO, attach the plugin (``make_plugin(api)``, or ``None``), step; the plugin is
+    detached at the end. Returns ``(stepped, plugin, build_s)``; a SUMO error at the start or
+    during the run is in ``stepped.error`` (:mod:`.stepping`)."""
+    plugin, build_s = None, 0.0
+    try:
+        bridge.start()
+    except sumo_errors() as exc:
+        return Stepped(0, 0.0, 0, {}, 0, 0.0, exc), None, 0.0
+    try:
+        api = bridge.api
+        t0 = time.perf_counter()
+        plugin = make_plugin(api)
+        build_s = time.perf_counter() - t0 if plugin is not None else 0.0
+        stepped = step(api, counters, more, step_s=bridge.step_s, total_s=total_s, plugin=plugin, progress=progress)
+        if plugin is not None and stepped.error is None:
+            plugin.detach()
+    finally:
+        try:
+            bridge.close()
+        except sumo_errors():  # SUMO already stopped by its error
+            bridge.api = None
+    return stepped, plugin, build_s
+
+
+def _finish(summary: dict, stepped: Stepped, plugin, out: Path | None, files, fallback, error_log=None) -> dict:
+    """Complete the summary (merges, CEI counts, ``complete``), write it with ``out``; on a
+    SUMO error raise :class:`~.stepping.SumoRunError` after writing (``"complete": false``)."""
+    merges = _merge_summary(summary, plugin)
+    _cei_summary(summary, plugin)
+    error = run_error(stepped.error, files, fallback, error_log) if stepped.error is not None else None
+    summary["complete"] = error is None
+    if error is not None:
+        summary["error"] = str(error)
+    if out is not None:
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        merges.to_parquet(out / "merges.parquet", index=False)
+    if error is not None:
+        error.summary = summary
+        raise error
+    return summary | {"merge_rows": merges}
+
+
+def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_cei: bool = True,
+                gui: bool = False, progress: bool | None = None) -> dict:
+    """Run one traffic scenario; returns (and with ``out_dir`` writes) its summary.
+
+    ``progress``: the progress bar (default: when stderr is a terminal, :mod:`.stepping`). A SUMO
+    error raises :class:`~.stepping.SumoRunError` once the partial summary is written."""
+    config.validate()
+    frame = read_merge_network(config.network)
+    out = Path(out_dir) if out_dir is not None else None
+    # the route file must outlive SUMO, which reads it while it runs; without out_dir it lives
+    # in a temporary directory removed afterwards
+    with contextlib.ExitStack() as stack:
+        work = out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cei-traffic-")))
+        work.mkdir(parents=True, exist_ok=True)
+        routes, n_cei = write_routes(config, work / "traffic.rou.xml")
+        error_log = work / "sumo-errors.log" if gui else None  # traci: SUMO's message is in its log only
+        bridge = SumoBridge(frame, gui=gui, step_s=config.step_s, seed=config.seed % 2**31, route_files=[str(routes)],
+                            extra_args=["--collision.mingap-factor", "0",  # a collision = an overlap
+                                        "--end", repr(config.duration_s),
+                                        *baseline.sumo_options({config.lane_change_model}),
+                                        *(["--error-log", str(error_log)] if error_log else [])])
+
+        def make_plugin(api):
+            if not (use_cei and n_cei):
+                return None
+            from ..control.plugin import CEIPlugin
+
+            opts = dict(config.cei)
+            for role in ("merge_params", "through_params"):  # CEI drivers' parameters (frozen tables)
+                if role in opts:
+                    opts[role] = _thaw(opts[role])
+            opts.setdefault("show", gui)  # sumo-gui: draw the CEI drivers' plans, beliefs and risk
+            return CEIPlugin(vtypes=["cei"], seed=opts.pop("seed", config.seed), **opts).attach(api, listen=True)
+
+        counter = FlowCounter(frame.merge_edge_id)
+        n_steps = int(round(config.duration_s / config.step_s))
+        stepped, plugin, build_s = _drive(bridge, [counter], lambda steps: steps < n_steps, make_plugin,
+                                          config.duration_s, progress)
+        sim_s = stepped.steps * config.step_s
+        summary = {
+            "config": {k: (dict(v) if k in ("vtype", "cei") else v) for k, v in config.__dict__.items()},
+            "cei": bool(use_cei and n_cei),
+            "cei_vehicles": n_cei,
+            **stepped.summary(counter, frame.merge_lane_length_m, sim_s, build_s),
+        }
+        summary.update(counter.metrics(frame.merge_lane_length_m, config.warmup_s, max(sim_s, config.warmup_s)))
+        return _finish(summary, stepped, plugin, out, [routes], routes, error_log)
+
+
 def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None = None, cei_share: float = 1.0,
-                seed: int = 0, gui: bool = False, use_cei: bool = True) -> dict:
+                seed: int = 0, gui: bool = False, use_cei: bool = True, begin_s: float | None = None,
+                end_s: float | None = None, warmup_s: float = 0.0, progress: bool | None = None) -> dict:
     """Run a user's ``.sumocfg`` as it is, CEI merging driving vType ``cei_vtype`` (or a seeded
     ``cei_share`` of its vehicles) in every merge area (:mod:`.sumocfg`); returns (and with
     ``out_dir`` writes) the same ``summary.json`` / ``merges.parquet`` as :func:`run_traffic`, the
-    flow metrics of the first area under today's names and every area's under ``areas``."""
+    flow metrics of the first area under today's names and every area's under ``areas``.
+
+    ``begin_s`` / ``end_s`` override the configuration's begin and end (SUMO's ``--begin`` /
+    ``--end``); the flow metrics count the vehicles entering a merge area ``warmup_s`` after
+    the begin or later. A SUMO error raises :class:`~.stepping.SumoRunError` once the partial
+    summary is written."""
     from ..control.plugin import CEIPlugin
     from ..sumo.network import read_merge_areas
     from .sumocfg import check_request, read_sumocfg
 
     cfg = read_sumocfg(sumocfg)
     check_request(cfg, cei_vtype, cei_share)
+    begin = cfg.begin_s if begin_s is None else float(begin_s)
+    end = cfg.end_s if end_s is None else float(end_s)
+    for option, value, ok, expected in (("--begin", begin_s, begin_s is None or begin_s >= 0, "a time >= 0 s"),
+                                        ("--end", end_s, end is None or end > begin, f"a time after the begin ({begin:g} s)"),
+                                        ("--warmup", warmup_s, warmup_s >= 0 and (end is None or begin + warmup_s < end),
+                                         "a warm-up >= 0 s that ends before the end")):
+        if not ok:
+            raise TrafficInputError(f"{option}: expected {expected}, got {value!r}")
     areas = read_merge_areas(cfg.net_file)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    bridge = SumoBridge(areas[0], gui=gui, step_s=STEP_S, seed=seed % 2**31, config_file=str(cfg.path),
-                        extra_args=["--collision.mingap-factor", "0"])
-    bridge.start()
-    api = bridge.api
-    plugin, build_s = None, 0.0
-    counters = [FlowCounter(a.merge_edge_id) for a in areas]
-    try:
-        if use_cei:
-            t0 = time.perf_counter()
-            plugin = CEIPlugin(vtypes=[cei_vtype], share=cei_share, seed=seed).attach(api, listen=True)
-            build_s = time.perf_counter() - t0
-        stepped = _step(api, counters, lambda steps: api.simulation.getMinExpectedNumber() > 0
-                        and (cfg.end_s is None or api.simulation.getTime() < cfg.end_s))
+    window = (["--begin", repr(begin)] if begin_s is not None else []) + (["--end", repr(end)] if end_s is not None else [])
+    error_log = None
+    with contextlib.ExitStack() as stack:
+        if gui:  # traci: SUMO's message is in its log only
+            error_log = (out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cei-traffic-")))) / "sumo-errors.log"
+        bridge = SumoBridge(areas[0], gui=gui, step_s=STEP_S, seed=seed % 2**31, config_file=str(cfg.path),
+                            extra_args=["--collision.mingap-factor", "0", *window,
+                                        *(["--error-log", str(error_log)] if error_log else [])])
+        counters = [FlowCounter(a.merge_edge_id) for a in areas]
+
+        def make_plugin(api):
+            return CEIPlugin(vtypes=[cei_vtype], share=cei_share, seed=seed).attach(api, listen=True) if use_cei else None
+
+        def more(steps: int) -> bool:
+            api = bridge.api
+            return api.simulation.getMinExpectedNumber() > 0 and (end is None or api.simulation.getTime() < end - 1e-9)
+
+        stepped, plugin, build_s = _drive(bridge, counters, more, make_plugin, None if end is None else end - begin,
+                                          progress)
         sim_s = stepped.steps * STEP_S
-        if plugin is not None:
-            plugin.detach()
-    finally:
-        bridge.close()
-    summary = {
-        "config": {"sumocfg": str(cfg.path), "cei_vtype": cei_vtype, "cei_share": cei_share, "seed": seed},
-        "cei": bool(plugin is not None),
-        "cei_vehicles": len(plugin.selected) if plugin is not None else 0,
-        **stepped.summary(counters[0], areas[0].merge_lane_length_m, sim_s, build_s),
-    }
-    end_s = cfg.begin_s + sim_s
-    warmup_s = cfg.begin_s
-    summary.update(counters[0].metrics(areas[0].merge_lane_length_m, warmup_s, end_s, DESIRED_SPEED_MPS))
-    summary["areas"] = [{"merge_edge_id": a.merge_edge_id, "merge_area_length_m": a.merge_lane_length_m,
-                         **c.metrics(a.merge_lane_length_m, warmup_s, end_s, DESIRED_SPEED_MPS)}
-                        for a, c in zip(areas, counters)]
-    merges = _merge_summary(summary, plugin)
-    if plugin is not None:
-        merged = {r.vehicle_id for r in plugin.merge_records if r.role == "merge"
-                  and (r.crossing_y_m == r.crossing_y_m or r.hand_back_reason == "stalled")}
-        summary["cei_merged"] = len(merged)
-    if out is not None:
-        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
-        merges.to_parquet(out / "merges.parquet", index=False)
-    return summary | {"merge_rows": merges}
+        summary = {
+            "config": {"sumocfg": str(cfg.path), "cei_vtype": cei_vtype, "cei_share": cei_share, "seed": seed,
+                       "begin_s": begin, "end_s": end, "warmup_s": warmup_s},
+            "cei": bool(plugin is not None),
+            "cei_vehicles": len(plugin.selected) if plugin is not None else 0,
+            **stepped.summary(counters[0], areas[0].merge_lane_length_m, sim_s, build_s),
+        }
+        stop_s, from_s = begin + sim_s, begin + warmup_s
+        summary.update(counters[0].metrics(areas[0].merge_lane_length_m, from_s, max(stop_s, from_s)))
+        summary["areas"] = [{"merge_edge_id": a.merge_edge_id, "merge_area_length_m": a.merge_lane_length_m,
+                             **c.metrics(a.merge_lane_length_m, from_s, max(stop_s, from_s))}
+                            for a, c in zip(areas, counters)]
+        return _finish(summary, stepped, plugin, out, cfg.route_files + cfg.additional_files, cfg.path, error_log)
 
 
 def describe(summary: dict) -> str:
+    """The one-line summary of a traffic run: vehicles, what became of the CEI vehicles
+    (selected, driven, merged by the model, stalled, collisions), the flow and the run's speed."""
     s = summary
-    head = (f"{'CEI' if s['cei'] else s['config'].get('lane_change_model', 'SUMO')} merging, {s['vehicles_inserted']} vehicles "
-            f"({s['cei_vehicles']} of vType cei): ")
+    head = f"{'CEI' if s['cei'] else s['config'].get('lane_change_model', 'SUMO')} merging, {s['vehicles_inserted']} vehicles"
+    if s["cei"]:
+        cei = (f"CEI vehicles: {s['cei_vehicles_selected']} selected, {s['cei_vehicles_driven']} driven, "
+               f"{s['cei_merged']} merged by the model, {s['merges_stalled']} stalled (handed to SUMO), "
+               f"{s['merge_collisions']} collisions; ")
+    else:
+        cei = f"{s['cei_vehicles']} CEI-typed vehicles left to SUMO; "
     flow = (f"throughput {s['throughput_veh_per_h']:.0f} veh/h, mean speed {s['mean_speed_mps']:.1f} m/s, "
             f"delay {s['mean_delay_s']:.2f} s (ramp {s['ramp_mean_delay_s']:.2f} s) in the merge area; ")
-    speed = (f"{s['steps']} steps in {s['wall_s']:.1f} s wall = {s['steps_per_s']:.0f} steps/s "
-             f"({s['real_time_factor']:.1f}x real time); collisions {s['sumo_collisions']}, teleports {s['teleports']}")
-    extra = ""
-    if "merges" in s:
-        extra = (f"; {s['merges']} CEI merges, {s['merges_handed_back']} handed back after the merge, max jump "
-                 f"{s['max_jump_position_m'] * 100:.1f} cm / {s['max_jump_speed_mps']:.3f} m/s")
-    return head + flow + speed + extra
+    speed = (f"{s['steps']} steps in {s['wall_s']:.1f} s wall ({s['real_time_factor']:.2f}x real time); "
+             f"SUMO collisions {s['sumo_collisions']}, teleports {s['teleports']}")
+    return f"{head}: {cei}{flow}{speed}"
