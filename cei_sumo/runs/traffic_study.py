@@ -166,7 +166,7 @@ def execute(config: TrafficConfig) -> tuple[dict, Any]:
     ``cei_merges`` / ``cei_collisions``) and its merges table (the run's trace in the batch)."""
     from .traffic import run_traffic
 
-    summary = run_traffic(config)
+    summary = run_traffic(config, progress=False)  # the batch shows its own progress
     merges = summary.pop("merge_rows")
     outcome = {k: v for k, v in summary.items() if k != "config" and (v is None or isinstance(v, (bool, int, float, str)))}
     outcome["cei_merges"] = int(summary.get("merges", 0))
