@@ -44,6 +44,12 @@ LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
                       "tol": POSITIVE, "complementarity_tol": POSITIVE, "objective_scale": POSITIVE, "mu_init": POSITIVE, "unconverged_plan_s": POSITIVE,
                       "retry_delay_s": NON_NEGATIVE},
     "DriverParams": {"rho": FRACTION, "desired_speed_mps": POSITIVE},
+    "TrafficBehaviourParams": {"waiting_speed_mps": POSITIVE, "yield_after_s": NON_NEGATIVE,
+                               "yield_decel_mps2": POSITIVE, "yield_time_headway_s": NON_NEGATIVE,
+                               "yield_space_m": NON_NEGATIVE, "yield_hold_s": POSITIVE, "yield_range_m": POSITIVE,
+                               "waiting_replan_s": POSITIVE,
+                               "impatience_after_s": NON_NEGATIVE, "rho_raise_per_s": NON_NEGATIVE,
+                               "rho_max": FRACTION},
 }
 """The admissible range of each numeric parameter, per class and field: ``(low, high, low_open)``.
 :func:`override` and the classes themselves reject a value outside it (a scenario file's
@@ -463,3 +469,79 @@ def override(params: Any, values: dict[str, Any], where: str = "") -> Any:
         path = f"{where}.early_stop" if where else "early_stop"
         raise ValueError(f"{path}: fatrop has no early stop (its acceptable point is not a converged plan), got true")
     return result
+
+
+@dataclass(frozen=True)
+class TrafficBehaviourParams(_Checked):
+    """Behaviours of drivers in traffic that the paper's two-vehicle model does not have, for a
+    merger *waiting* in the merge lane (slower than ``waiting_speed_mps``: it has braked for a
+    gap that did not come, typically near the end of a short acceleration lane).
+
+    The paper's merging driver keeps its risk threshold, and its through driver is the only
+    other vehicle. On netconvert's default ~94 m acceleration lane in dense traffic that driver
+    stops where the road-boundary risk of the lane end reaches its constraint (``y ~ 65 m``:
+    eq. 9's end sigmoid starts 25 m before the end and rises over ~20 m) and then waits for a
+    gap that an accelerating standstill start can take in front of 30 m/s traffic: in dense
+    traffic there is none, and SUMO's through drivers never react (the plugin moves the merger;
+    it makes no lane-change request they could cooperate with). Two behaviours that human
+    drivers and SUMO's own lane-change models have:
+
+    - **yielding** (SUMO's cooperative lane changing: the follower in the target lane adapts its
+      speed to let a blocked lane changer in, ``lcCooperative``): once a merger has waited
+      ``yield_after_s``, the nearest SUMO-driven through-lane vehicle behind it that can do so
+      braking at most ``yield_decel_mps2`` (``v^2 / (2 (gap - yield_space_m)) <=
+      yield_decel_mps2``, within ``yield_range_m``) keeps a gap to the merger as if it were its
+      leader (SUMO's ``vehicle.openGap`` with the merger as reference vehicle: time headway
+      ``yield_time_headway_s``, space ``yield_space_m``, held ``yield_hold_s`` once reached,
+      braking at most ``yield_decel_mps2``). One yielding vehicle per merger at a time. The
+      merger's belief sees a decelerating follower (eq. 3's stop rule) and its collision risk
+      falls: it merges by its own plan;
+    - **looking for a gap**: a waiting merger replans every ``waiting_replan_s`` (the paper's
+      driver replans only when its risk exceeds ``rho`` or its plan ends);
+    - **impatience** (gap-acceptance studies: the accepted gap shrinks with the waiting time):
+      after ``impatience_after_s`` of waiting the merging driver's threshold rises by
+      ``rho_raise_per_s`` per second, up to ``rho_max`` (its planner's bound, ``0.75 rho``, rises
+      with it); back to its own ``rho`` once it is no longer waiting.
+
+    Off (:data:`PAPER_BEHAVIOUR`) in the paper's experiment (``scenarios/paper.toml``: two
+    vehicles, no one to yield, a 300 m merge lane); on (:data:`TRAFFIC_BEHAVIOUR`) in traffic
+    runs (``cei-sumo traffic``, :class:`~cei_sumo.control.plugin.CEIPlugin` by default). The stall
+    safety net (``HandBack.stall_s``) stays as the last resort.
+    """
+
+    yielding: bool = False
+    """Through drivers yield to a waiting merger (class docstring)."""
+    impatience: bool = False
+    """A waiting merger's risk threshold rises with its waiting time (class docstring)."""
+    waiting_speed_mps: float = 5.0
+    """A merger in the merge lane slower than this is waiting, m/s."""
+    yield_after_s: float = 1.0
+    """Waiting time before a through driver is asked to yield, s."""
+    yield_decel_mps2: float = 3.0
+    """Largest braking of a yielding through driver (and the test of who can yield), m/s^2."""
+    yield_time_headway_s: float = 1.0
+    """Time headway the yielding driver keeps to the merger, s."""
+    yield_space_m: float = 3.0
+    """Bumper-to-bumper gap the yielding driver keeps to the merger at standstill, m."""
+    yield_hold_s: float = 6.0
+    """How long the yielding driver keeps that gap once reached (SUMO's openGap duration), s."""
+    yield_range_m: float = 200.0
+    """Farthest a yielding driver may be behind the merger (rear to front), m: at 30 m/s and
+    3 m/s^2 a driver needs 150 m to yield to a standing merger."""
+    waiting_replan_s: float = 0.5
+    """A waiting merger replans at least this often, whatever its risk: it keeps looking for a
+    gap (a standing plan below the threshold, raised by impatience, would otherwise last its
+    whole horizon), s."""
+    impatience_after_s: float = 2.0
+    """Waiting time before the threshold starts rising, s."""
+    rho_raise_per_s: float = 0.03
+    """Rise of the waiting merger's threshold per second of waiting after ``impatience_after_s``, 1/s."""
+    rho_max: float = 0.85
+    """Highest threshold impatience reaches."""
+
+
+PAPER_BEHAVIOUR = TrafficBehaviourParams()
+"""The paper's drivers: no yielding, no impatience."""
+TRAFFIC_BEHAVIOUR = TrafficBehaviourParams(yielding=True, impatience=True)
+"""Traffic runs' default: yielding through drivers and impatient waiting mergers."""
+

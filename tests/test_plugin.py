@@ -319,3 +319,32 @@ def test_side_guard_keeps_a_merging_vehicle_off_a_through_vehicle_beside_it():
         d = driven(x)
         plugin._side_guard(d, others)
         assert d.inputs.tolist() == [0.2, 0.0, 0.3] and d.record.guard_steps == 0
+
+
+def _user_loop_records(backend: str) -> list[dict]:
+    """examples/user_loop.py's scenario (through and ramp traffic, two CEI vehicles) in a loop of
+    the given backend; the plugin's records without timings."""
+    import importlib
+
+    api = importlib.import_module(backend)
+    root = ONRAMP.parents[2]
+    api.start([sumo_binary(), "-n", str(ONRAMP), "-r", str(root / "examples" / "user_loop.rou.xml"),
+               "--step-length", "0.02", "--collision.action", "warn", "--no-step-log", "true", "--no-warnings",
+               "true", "--end", "60"])
+    try:
+        cei = CEIPlugin(vtypes=["cei"]).attach(api, listen=True)
+        while api.simulation.getMinExpectedNumber() > 0 and api.simulation.getTime() < 60:
+            api.simulationStep()
+        cei.detach()
+        return [{k: v for k, v in row.items() if "solver_time" not in k} for row in cei.summary_rows()]
+    finally:
+        api.close()
+
+
+def test_the_subscription_path_over_traci_gives_the_same_records_as_libsumo():
+    """The plugin reads SUMO through subscriptions (:class:`~cei_sumo.sumo.bridge.EdgeReader`), one
+    code path for both backends: over traci (a socket) every record is the same as over libsumo."""
+    over_libsumo = _user_loop_records("libsumo")
+    over_traci = _user_loop_records("traci")
+    assert len(over_libsumo) == 2 and all(r["hand_back_reason"] == "merged" for r in over_libsumo)
+    assert over_traci == over_libsumo

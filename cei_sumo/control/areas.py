@@ -16,24 +16,16 @@ class AreaPicture:
     """Reading SUMO's vehicles near the merge areas, in each area's frame."""
 
     def _read(self) -> tuple[dict[str, tuple], dict[str, tuple[str, int]]]:
-        """SUMO's pose of every vehicle near a merge area, read once: ``vid -> (front bumper
-        (x_net, y_net), heading_net, speed, accel, length)``, and ``vid -> (road id, lane index)``."""
-        veh, edge = self.api.vehicle, self.api.edge
-        ids: list[str] = []
-        seen: set[str] = set()
-        for e in dict.fromkeys(e for a in self.areas for e in a.perceived_edges):
-            for vid in edge.getLastStepVehicleIDs(e):
-                if vid not in seen:
-                    seen.add(vid)
-                    ids.append(vid)
+        """SUMO's pose of every vehicle near a merge area, read once (subscriptions,
+        :class:`~cei_sumo.sumo.bridge.EdgeReader`): ``vid -> (front bumper (x_net, y_net),
+        heading_net, speed, accel, length)`` for vehicles not driven, and ``vid -> (road id,
+        lane index)`` for all."""
         raw, roads = {}, {}
-        for vid in ids:
-            roads[vid] = (veh.getRoadID(vid), veh.getLaneIndex(vid))
+        for vid, (road, lane, pos, angle, speed, accel, length) in self.reader.read().items():
+            roads[vid] = (road, lane)
             if vid in self.driven:
                 continue
-            length = veh.getLength(vid)
-            th = float(net_heading_rad(veh.getAngle(vid)))
-            raw[vid] = (veh.getPosition(vid), th, veh.getSpeed(vid), veh.getAcceleration(vid), length)
+            raw[vid] = (pos, float(net_heading_rad(angle)), speed, accel, length)
         return raw, roads
 
     def _in_areas(self, raw: dict, roads: dict) -> list[dict[str, np.ndarray]]:

@@ -64,7 +64,7 @@ class DriverLoop:
         self.cpu["perceive"] += t1 - t0
         self.cpu["driver_replan" if row["replanned"] else "driver_continue"] += t2 - t1
         self.cpu["driver_solver_wall"] += row["solver_wall_s"]
-        calm = not row["replanned"] and not row["emergency"] and d.driver.perceived_risk() <= d.driver.params.rho
+        calm = not row["replanned"] and not row["emergency"] and d.driver.perceived_risk() <= d.driver.rho
         d.calm = d.calm + 1 if calm else 0
         self._note_crossing(d, states)
         return bool(row["replanned"])
@@ -89,17 +89,30 @@ class DriverLoop:
         the leader's current braking; inside ``g_min``, e.g. after a cut-in, the room is half the
         gap beyond :data:`GUARD_GAP_M`); 0 when not closing, m/s^2."""
         veh = self.api.vehicle
-        leader = veh.getLeader(vid, 200.0)
+        leader = self.reader.leader(vid)
         if not leader or not leader[0]:
             return 0.0
         lid, gap = leader
-        gap += veh.getMinGap(vid)  # getLeader's gap is net of the follower's minGap
-        closing = v - veh.getSpeed(lid)
+        min_gap = self._min_gap.get(vid)
+        if min_gap is None:
+            min_gap = self._min_gap[vid] = veh.getMinGap(vid)
+        gap += min_gap  # getLeader's gap is net of the follower's minGap
+        speed, accel = self._speed_accel(lid)
+        closing = v - speed
         if closing <= 0.0:
             return 0.0
-        leader_braking = max(0.0, -veh.getAcceleration(lid))
+        leader_braking = max(0.0, -accel)
         room = max(gap - GUARD_GAP_M - GUARD_HEADWAY_S * v, 0.5 * (gap - GUARD_GAP_M), 0.1)
         return closing * closing / (2.0 * room) + leader_braking
+
+    def _speed_accel(self, vid: str) -> tuple[float, float]:
+        """SUMO's speed and acceleration of a vehicle after the last step: from this step's read
+        (:class:`~cei_sumo.sumo.bridge.EdgeReader`) when it is on a perceived edge, else getters."""
+        got = self.reader.latest.get(vid) if self.reader is not None else None
+        if got is not None:
+            return got[4], got[5]
+        veh = self.api.vehicle
+        return veh.getSpeed(vid), veh.getAcceleration(vid)
 
     def _guard(self, d: _Driven) -> None:
         """Car-following guard on the model's inputs of this step: when keeping the gap to the

@@ -39,6 +39,10 @@ class _Driven(ControlledVehicle):
     """Start of the hand-over phase (module docstring), ``None`` before."""
     standing_since_s: float | None = None
     """Since when a merging vehicle stands in the merge lane (``HandBack.stall_s``)."""
+    waited_s: float = 0.0
+    """Time a merging vehicle has waited in the merge lane (:class:`~cei_sumo.params.TrafficBehaviourParams`), s."""
+    yielder: str | None = None
+    """The through-lane vehicle yielding to it now (``yielding``), if any."""
 
 
 
@@ -103,6 +107,7 @@ class TakeOverHandBack:
         d = _Driven(vehicle_id=vid, driver=driver, state=s[:4].copy(), vehicle=params.vehicle, accel_mps2=float(s[4]),
                     role=role, area=i, record=rec, params=params, side="merge" if role == "merge" else "through")
         saved = self.core.take_over(d)  # lane-change and speed mode 0
+        self.reader.watch_leader(vid)
         saved.update(self._armed.pop(vid, {}))  # the lane-change mode from before arming
         if self.highlight is not None:
             saved["color"] = veh.getColor(vid)
@@ -152,10 +157,10 @@ class TakeOverHandBack:
         """The speed SUMO's car following would choose next (max speed, speed limit, leader), m/s."""
         veh = self.api.vehicle
         target = min(veh.getMaxSpeed(vid), veh.getAllowedSpeed(vid))
-        leader = veh.getLeader(vid, 200.0)
+        leader = self.reader.leader(vid)
         if leader and leader[0]:
             lid, gap = leader
-            target = min(target, veh.getFollowSpeed(vid, v, gap, veh.getSpeed(lid), veh.getDecel(lid), lid))
+            target = min(target, veh.getFollowSpeed(vid, v, gap, self._speed_accel(lid)[0], veh.getDecel(lid), lid))
         return target
 
     def _handover_inputs(self, d: _Driven) -> None:
@@ -175,6 +180,7 @@ class TakeOverHandBack:
 
     def _hand_back(self, vid: str, reason: str) -> None:
         d = self.driven.pop(vid)
+        self.reader.watch_leader(vid, False)
         if self.view is not None:
             self.view.forget(vid)
         if reason == "stalled" and vid in self.api.vehicle.getIDList():
@@ -195,6 +201,7 @@ class TakeOverHandBack:
 
     def _drop(self, vid: str) -> None:
         d = self.driven.pop(vid)
+        self.reader.watch_leader(vid, False)
         if self.view is not None:
             self.view.forget(vid)
         self.core.forget(vid)

@@ -32,7 +32,8 @@ risk is the max over them (:mod:`.model.multi`). A vehicle in a lane further lef
 its body reaches the through lane (``x >= -(lw/2 + w/2)``).
 
 **Side effects on a vehicle while it is driven** (and nothing else; other vehicles are never
-touched). Take-over, integration, ``moveToXY`` and hand-back go through
+touched, except a through-lane vehicle asked to yield to a waiting merger with the default
+``behaviour``: ``vehicle.openGap`` with the merger as reference, :mod:`.behaviour`). Take-over, integration, ``moveToXY`` and hand-back go through
 :class:`~.controller.ControlCore`, the one control path the paper's pair runs use too:
 
 - ``vehicle.setLaneChangeMode(id, 0)`` already when a selected vehicle is in a merge lane or
@@ -111,11 +112,12 @@ from dataclasses import replace
 from typing import Iterable
 
 from ..model.multi import DEFAULT_MAX_OTHERS
-from ..params import DESIRED_SPEED_MPS, DriverParams, override
+from ..params import DESIRED_SPEED_MPS, TRAFFIC_BEHAVIOUR, DriverParams, TrafficBehaviourParams, override
 from ..resources import network_path
-from ..sumo.bridge import SumoBridge
+from ..sumo.bridge import EdgeReader, SumoBridge
 from ..sumo.network import MergeFrame, read_merge_areas
 from .areas import AreaPicture
+from .behaviour import TrafficBehaviour
 from .controller import ControlCore
 from .driving import (GUARD_GAP_M, GUARD_HEADWAY_S, GUARD_TRIGGER_MPS2, SIDE_GUARD_CLEARANCE_M,  # noqa: F401
                       SIDE_GUARD_MARGIN_M, DriverLoop)
@@ -134,7 +136,7 @@ def _listener_base():
 
 
 
-class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
+class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBehaviour):
     """CEI control of chosen vehicles in a running simulation; see the module docstring.
 
     ``share``: the fraction of the ``vtypes`` vehicles driven (a seeded draw per vehicle id).
@@ -142,7 +144,10 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
     the running simulation's. ``merge_params`` / ``through_params`` override fields of the
     merging / through-lane drivers' :class:`~.params.DriverParams` (nested dicts, as in scenario
     files); the track is always the network's (per merge area). ``highlight`` is an RGBA colour
-    for driven vehicles (``None``: unchanged).
+    for driven vehicles (``None``: unchanged). ``behaviour``: yielding through drivers and
+    impatient waiting mergers (:class:`~.params.TrafficBehaviourParams`, :mod:`.behaviour`),
+    default :data:`~.params.TRAFFIC_BEHAVIOUR`; :data:`~.params.PAPER_BEHAVIOUR` for the paper's
+    drivers alone.
     """
 
     def __init__(self, *, ids: Iterable[str] = (), vtypes: Iterable[str] = (), net_file: str | None = None,
@@ -150,8 +155,9 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
                  max_others: int = DEFAULT_MAX_OTHERS, seed: int = 0, take_over_y_m: float = 0.0,
                  hand_back: HandBack = HandBack(), perception_range_m: float = 120.0,
                  highlight: tuple | None = None, desired_speed_mps: float = DESIRED_SPEED_MPS,
-                 show: bool = False, share: float = 1.0):
+                 show: bool = False, share: float = 1.0, behaviour: TrafficBehaviourParams = TRAFFIC_BEHAVIOUR):
         self.ids = set(ids)
+        self.behaviour = behaviour
         self.share = float(share)
         if not 0.0 <= self.share <= 1.0:
             raise ValueError(f"CEIPlugin: share: expected a value in [0, 1], got {share!r}")
@@ -175,6 +181,10 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
         self.frame: MergeFrame | None = None
         """The first merge area (the only one on a network with one on-ramp)."""
         self.bridge: SumoBridge | None = None
+        self.reader: EdgeReader | None = None
+        """Reads SUMO's vehicles on the areas' perceived edges once per step (subscriptions)."""
+        self._now_s = 0.0
+        self._min_gap: dict[str, float] = {}
         self.core: ControlCore | None = None
         """Takes vehicles over, integrates, places and hands them back (:mod:`.controller`)."""
         self.driven: dict[str, _Driven] = {}
@@ -230,6 +240,8 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
                 self._arm_areas.setdefault(e, []).append(i)
         self._merge_edges = {a.merge_edge_id: i for i, a in enumerate(self.areas)}
         self._perceived = [frozenset(a.perceived_edges) for a in self.areas]
+        self.reader = EdgeReader(conn, [e for a in self.areas for e in a.perceived_edges])
+        self._now_s = float(conn.simulation.getTime())
         from ..model.planners import shared_planner
 
         for i, area in enumerate(self.areas):
@@ -290,6 +302,9 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
                 self.view.close()
         finally:
             self.view = None
+            if self.reader is not None:
+                self.reader.close()
+                self.reader = None
             api, lid = self.api, self._listener_id
             self.api = None
             self._listener_id = None
@@ -303,7 +318,8 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
 
     @property
     def time_s(self) -> float:
-        return float(self.api.simulation.getTime())
+        """SUMO's time, read once per step (at attach and at the start of :meth:`step`), s."""
+        return self._now_s
 
     def step(self) -> None:
         """One step: call once after every ``simulationStep()`` (the listener does it for you).
@@ -315,15 +331,15 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
         """
         if self.api is None:
             raise RuntimeError("CEIPlugin.step: not attached")
-        api = self.api
         clock = self.cpu
         t0 = time.process_time()
-        for vid in api.simulation.getArrivedIDList():
+        self._now_s, departed, arrived = self.reader.step_facts()
+        for vid in arrived:
             self._watch.discard(vid)
             self._armed.pop(vid, None)
             if vid in self.driven:
                 self._drop(vid)
-        for vid in api.simulation.getDepartedIDList():
+        for vid in departed:
             self._consider(vid)
         raw, roads = self._read()
         self._roads = roads
@@ -352,6 +368,7 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording):
                 states[i].pop(vid, None)
         self._add_driven(states, roads)
         self._watch_ttc(states)
+        self._behave(states)
         clock["read"] += time.process_time() - t2
         replans = 0
         for d in self.driven.values():

@@ -100,6 +100,13 @@ class MergeRecord:
     jump_lateral_m: float = math.nan
     """After hand-back: change of the lateral position ``x`` in that step (lane offset taken
     out, as above), m."""
+    waited_s: float = 0.0
+    """Longest time waited in the merge lane, slower than ``waiting_speed_mps``
+    (:class:`~cei_sumo.params.TrafficBehaviourParams`; counted only with a behaviour on), s."""
+    yields: int = 0
+    """Through-lane vehicles asked to yield to it (``yielding``)."""
+    rho_max_used: float = 0.0
+    """Highest risk threshold its impatience reached (0: no impatience)."""
     guard_steps: int = 0
     """Steps in which one of the plugin's guards overrode the model's inputs: the car-following
     guard braked harder (the leader in the own lane closing in too fast for them;

@@ -99,9 +99,21 @@ class CEIDriver:
         self._row: dict = {}
         self.last_belief: Belief | None = None
         """The belief formed in the last :meth:`step` (read-only, for viewers; not used by the model)."""
+        self.replan_requested = False
+        """Set by the caller to replan in the next step whatever the risk (the plugin's waiting
+        merger looking for a gap, :class:`~cei_sumo.params.TrafficBehaviourParams`); reset by the
+        replan. Never set in the paper's model."""
+        self.rho_raise = 0.0
+        """Added to ``params.rho`` by the caller (the plugin's impatience of a waiting merger,
+        :class:`~cei_sumo.params.TrafficBehaviourParams`); 0 in the paper's model."""
         self.replan_log: list | None = None
         """Set to a list to record every replan's problem (parameters, initial guesses, belief,
         reason) and outcome, for ``python -m cei_sumo.bench optimality``; ``None``: off."""
+
+    @property
+    def rho(self) -> float:
+        """The risk threshold in force: ``params.rho`` plus :attr:`rho_raise` (the paper: ``rho``)."""
+        return self.params.rho + self.rho_raise
 
     # -- evaluation --------------------------------------------------------------------------
 
@@ -245,7 +257,7 @@ class CEIDriver:
         is executed for ``unconverged_plan_s`` only, then replaced by a normal replan.
         """
         pp = self.params.planner
-        rho = self.params.rho
+        rho = self.rho
         bound = (pp.retry_fraction if self.emergency_last else pp.constraint_fraction) * rho
         p = self.planner.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, bound, self.phi_hist)
         iterations = 0
@@ -351,10 +363,12 @@ class CEIDriver:
             risk = self.evaluate(self.plan_states[1:], belief)
             if self.emergency_last:
                 reason = "retry"
-            elif max(risk) > self.params.rho:
+            elif max(risk) > self.rho:
                 reason = "risk"
             elif self.params.planner.replan_at_plan_end and self._steps_since_solve >= self._plan_life_steps:
                 reason = "plan_end"
+            elif self.replan_requested:
+                reason = "requested"
             else:
                 reason = ""
         else:
@@ -364,6 +378,7 @@ class CEIDriver:
         if must and self.emergency_last and self._steps_since_failed_replan < self._retry_delay_steps:
             must = False  # planner.retry_delay_s: the emergency plan continues until the next retry
         if must:
+            self.replan_requested = False
             status, iterations = self._replan(own, belief, reason)
             if self.emergency_last:
                 self._steps_since_failed_replan = 0

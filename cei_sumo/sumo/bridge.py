@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+import traci.constants as tc
 
 from ..params import STEP_S, VehicleParams
 from .network import MergeFrame
@@ -354,6 +355,137 @@ class SumoBridge:
     def sumo_collisions(self) -> list[tuple[str, str]]:
         """Collisions SUMO itself reported in the last step (a cross-check only)."""
         return [(c.collider, c.victim) for c in self.api.simulation.getCollisions()]
+
+
+class EdgeReader:
+    """SUMO's vehicles on a set of edges, read once per step through subscriptions (the manner of
+    SUMO's simpla): one code path for ``libsumo`` and ``traci``.
+
+    Per-vehicle getters cost one round trip each over traci (a socket); subscriptions come back
+    with ``simulationStep``'s answer. Each edge is subscribed to its vehicle list
+    (``LAST_STEP_VEHICLE_ID_LIST``); a vehicle first seen on one of them is read with getters
+    once and subscribed to :data:`VARS` for the following steps, and unsubscribed when it has
+    left the edges. The values are the same as the getters' (SUMO's state after the last step).
+
+    The simulation is subscribed to its time and the vehicles departed and arrived in a step
+    (:meth:`step_facts`). Subscribing replaces a subscription of the same object made before (a
+    user's own ``vehicle.subscribe`` of a vehicle on these edges, ``edge.subscribe`` of these
+    edges, ``simulation.subscribe``).
+    """
+
+    VARS = (tc.VAR_ROAD_ID, tc.VAR_LANE_INDEX, tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ACCELERATION,
+            tc.VAR_LENGTH)
+    """What is read of each vehicle, in the order of :attr:`latest`'s tuples."""
+    EDGE_VEHICLES = tc.LAST_STEP_VEHICLE_ID_LIST
+
+    LEADER_RANGE_M = 200.0
+    """Range of the leader read for :meth:`watch_leader` vehicles (the plugin's guard's ``getLeader(id, 200)``), m."""
+
+    def __init__(self, api, edges):
+        self.api = api
+        self.edges = tuple(dict.fromkeys(edges))
+        self.subscribed: set[str] = set()
+        self.leader_watched: set[str] = set()
+        self.leaders: dict[str, tuple] = {}
+        """The last :meth:`read`'s leader of each :meth:`watch_leader` vehicle: ``(id, gap)``
+        as ``vehicle.getLeader(id, LEADER_RANGE_M)`` gives it."""
+        # the leader's distance parameter: traci packs it by format, libsumo takes the value
+        self._libsumo = getattr(api, "__name__", "").startswith("libsumo")
+        self.latest: dict[str, tuple] = {}
+        """The last :meth:`read`: vehicle id -> ``(road id, lane index, (x, y) front, angle deg,
+        speed, acceleration, length)``."""
+        for e in self.edges:
+            api.edge.subscribe(e, [self.EDGE_VEHICLES])
+        api.simulation.subscribe(list(self.SIMULATION))
+
+    SIMULATION = (tc.VAR_TIME, tc.VAR_DEPARTED_VEHICLES_IDS, tc.VAR_ARRIVED_VEHICLES_IDS)
+    """What is read of the simulation each step (:meth:`step_facts`)."""
+
+    def step_facts(self) -> tuple[float, tuple, tuple]:
+        """SUMO's time after the last step, s, and the vehicles that departed and arrived in it
+        (the simulation's subscription; getters before its first results)."""
+        res = self.api.simulation.getSubscriptionResults()
+        if res and all(v in res for v in self.SIMULATION):
+            return float(res[tc.VAR_TIME]), tuple(res[tc.VAR_DEPARTED_VEHICLES_IDS]), tuple(res[tc.VAR_ARRIVED_VEHICLES_IDS])
+        sim = self.api.simulation
+        return float(sim.getTime()), tuple(sim.getDepartedIDList()), tuple(sim.getArrivedIDList())
+
+    def read(self) -> dict[str, tuple]:
+        """Every vehicle on the edges (in the edges' order, each once): see :attr:`latest`."""
+        api = self.api
+        by_edge = api.edge.getAllSubscriptionResults()
+        ids: dict[str, None] = {}
+        for e in self.edges:
+            res = by_edge.get(e)
+            listed = res.get(self.EDGE_VEHICLES) if res else None
+            for vid in (api.edge.getLastStepVehicleIDs(e) if listed is None else listed):
+                ids.setdefault(vid)
+        by_vehicle = api.vehicle.getAllSubscriptionResults()
+        veh = api.vehicle
+        out: dict[str, tuple] = {}
+        for vid in ids:
+            res = by_vehicle.get(vid)
+            if res is not None and len(res) >= len(self.VARS):
+                out[vid] = tuple(res[v] for v in self.VARS)
+                continue
+            out[vid] = (veh.getRoadID(vid), veh.getLaneIndex(vid), veh.getPosition(vid), veh.getAngle(vid),
+                        veh.getSpeed(vid), veh.getAcceleration(vid), veh.getLength(vid))
+            self._subscribe(vid)
+        self.leaders = {}
+        for vid in self.leader_watched:
+            res = by_vehicle.get(vid)
+            if res is not None and tc.VAR_LEADER in res:
+                self.leaders[vid] = res[tc.VAR_LEADER]
+        gone = self.subscribed.difference(out)
+        if gone:
+            live = set(veh.getIDList())
+            for vid in gone:
+                if vid in live:
+                    veh.unsubscribe(vid)
+            self.subscribed -= gone
+            self.leader_watched -= gone
+        self.latest = out
+        return out
+
+    def _subscribe(self, vid: str) -> None:
+        if vid in self.leader_watched:
+            dist = self.LEADER_RANGE_M if self._libsumo else ("d", self.LEADER_RANGE_M)
+            self.api.vehicle.subscribe(vid, [*self.VARS, tc.VAR_LEADER], 0.0, 2.0**31, {tc.VAR_LEADER: dist})
+        else:
+            self.api.vehicle.subscribe(vid, list(self.VARS))
+        self.subscribed.add(vid)
+
+    def watch_leader(self, vid: str, on: bool = True) -> None:
+        """Also read ``vid``'s leader every step (:meth:`leader`), or no more (``on=False``)."""
+        if on == (vid in self.leader_watched):
+            return
+        if on:
+            self.leader_watched.add(vid)
+        else:
+            self.leader_watched.discard(vid)
+            self.leaders.pop(vid, None)
+        if vid in self.subscribed:
+            self._subscribe(vid)
+
+    def leader(self, vid: str):
+        """``vehicle.getLeader(vid, LEADER_RANGE_M)``: from the last read for a watched vehicle,
+        else (its first step) the getter."""
+        if vid in self.leaders:
+            return self.leaders[vid]  # None or ("", -1): no leader within range
+        return self.api.vehicle.getLeader(vid, self.LEADER_RANGE_M)
+
+    def close(self) -> None:
+        """Drop this reader's subscriptions (of vehicles still in the simulation)."""
+        try:
+            live = set(self.api.vehicle.getIDList())
+            for vid in self.subscribed & live:
+                self.api.vehicle.unsubscribe(vid)
+            for e in self.edges:
+                self.api.edge.unsubscribe(e)
+            self.api.simulation.unsubscribe("")
+        except Exception:  # the simulation may be closing
+            pass
+        self.subscribed.clear()
 
 
 def heading_error_rad(a: float, b: float) -> float:
