@@ -164,12 +164,15 @@ def _traffic(args: argparse.Namespace) -> int:
             raise InputError("--cei-vtype: required with --sumocfg (the vType whose vehicles CEI merging drives)")
         summary = run_sumocfg(args.sumocfg, args.cei_vtype, args.out, cei_share=args.cei_share, seed=args.seed,
                               gui=args.gui, use_cei=not args.no_cei, begin_s=args.begin, end_s=args.end,
-                              warmup_s=args.warmup if args.warmup is not None else 0.0)
+                              warmup_s=args.warmup if args.warmup is not None else 0.0, behaviour=args.cei_behaviour)
         print(describe(summary))
         print(f"wrote {Path(args.out) / 'summary.json'} and {Path(args.out) / 'merges.parquet'}")
         return 0
     if args.cei_vtype is not None or args.cei_share != 1.0:
         raise InputError("--cei-vtype/--cei-share: only with --sumocfg (a traffic scenario sets its own CEI vehicles)")
+    if args.cei_behaviour != "traffic":
+        raise InputError(f"--cei-behaviour: only with --sumocfg (a traffic scenario says [cei] behaviour), "
+                         f"got {args.cei_behaviour!r}")
     for option, value in (("--begin", args.begin), ("--end", args.end), ("--warmup", args.warmup)):
         if value is not None:
             raise InputError(f"{option}: only with --sumocfg (a traffic scenario sets duration_s and warmup_s), "
@@ -292,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--cei-share", type=float, default=1.0, metavar="F",
                     help="with --sumocfg: drive a seeded share F in [0, 1] of the vType's vehicles (default 1)")
     tr.add_argument("--seed", type=int, default=0, help="with --sumocfg: SUMO's and the drivers' seed (default 0)")
+    tr.add_argument("--cei-behaviour", choices=["traffic", "paper"], default="traffic",
+                    help="with --sumocfg: the CEI drivers' traffic behaviours: yielding through drivers and "
+                         "impatient waiting mergers (traffic, the default) or the paper's drivers alone (paper)")
     tr.add_argument("--begin", type=float, default=None, metavar="S",
                     help="with --sumocfg: start at S seconds (default: the configuration's begin)")
     tr.add_argument("--end", type=float, default=None, metavar="S",

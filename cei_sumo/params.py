@@ -544,4 +544,7 @@ PAPER_BEHAVIOUR = TrafficBehaviourParams()
 """The paper's drivers: no yielding, no impatience."""
 TRAFFIC_BEHAVIOUR = TrafficBehaviourParams(yielding=True, impatience=True)
 """Traffic runs' default: yielding through drivers and impatient waiting mergers."""
+BEHAVIOURS = {"paper": PAPER_BEHAVIOUR, "traffic": TRAFFIC_BEHAVIOUR}
+"""The named behaviour sets (``[cei] behaviour = "paper"`` in a traffic scenario,
+``cei-sumo traffic --cei-behaviour paper``)."""
 

@@ -34,6 +34,23 @@ GUARD_TRIGGER_MPS2 = 1.0
 the model's own plan is left to close the gap (its next replans see the leader), m/s^2."""
 
 
+GUARD_LATERAL_MARGIN_M = 0.3
+"""A vehicle ahead in the area's picture is the car-following guard's leader too when the centres
+are less than the own width plus this apart laterally (the bodies overlap, or nearly), m."""
+
+
+def _closing_decel_mps2(gap_m: float, v: float, v_leader: float, a_leader: float) -> float:
+    """The braking that keeps a bumper-to-bumper gap ``gap_m`` to a leader above
+    ``g_min = GUARD_GAP_M + GUARD_HEADWAY_S v``: ``c^2 / (2 (g - g_min)) + b_l`` (closing speed
+    ``c``, the leader's braking ``b_l``; inside ``g_min`` the room is half the gap beyond
+    :data:`GUARD_GAP_M`, at least 0.1 m); 0 when not closing, m/s^2."""
+    closing = v - v_leader
+    if closing <= 0.0:
+        return 0.0
+    room = max(gap_m - GUARD_GAP_M - GUARD_HEADWAY_S * v, 0.5 * (gap_m - GUARD_GAP_M), 0.1)
+    return closing * closing / (2.0 * room) + max(0.0, -a_leader)
+
+
 class DriverLoop:
     """One step of every driven vehicle: perceive, decide, guard, advance."""
 
@@ -42,7 +59,7 @@ class DriverLoop:
         t0 = time.process_time()
         self._check_collision(d, states)
         if d.handover_since_s is not None:
-            self._handover_inputs(d)
+            self._handover_inputs(d, states)
             self._note_crossing(d, states)
             self.cpu["handover"] += time.process_time() - t0
             return False
@@ -56,7 +73,7 @@ class DriverLoop:
         d.record.max_others = max(d.record.max_others, len(others))
         t1 = time.process_time()
         d.inputs = np.asarray(d.driver.step_others(d.state, others), dtype=float)
-        self._guard(d)
+        self._guard(d, states)
         if d.side == "merge":
             self._side_guard(d, states)
         t2 = time.process_time()
@@ -98,12 +115,26 @@ class DriverLoop:
             min_gap = self._min_gap[vid] = veh.getMinGap(vid)
         gap += min_gap  # getLeader's gap is net of the follower's minGap
         speed, accel = self._speed_accel(lid)
-        closing = v - speed
-        if closing <= 0.0:
+        return _closing_decel_mps2(gap, v, speed, accel)
+
+    def _picture_decel_mps2(self, d: _Driven, states: dict) -> float:
+        """:meth:`_required_decel_mps2` against the nearest vehicle ahead in the area's picture
+        whose body overlaps the driven vehicle's laterally (centres closer than one vehicle
+        width plus :data:`GUARD_LATERAL_MARGIN_M`): SUMO's ``getLeader`` looks along the SUMO
+        lane only, and misses a queued merger ahead that stands turned or off its lane centre,
+        or a merger ahead straddling the lane marking."""
+        x, y = float(d.state[0]), float(d.state[1])
+        veh = d.params.vehicle
+        best = None
+        for vid, s in states.items():
+            if vid == d.vehicle_id or s[1] <= y or abs(s[0] - x) >= veh.width_m + GUARD_LATERAL_MARGIN_M:
+                continue
+            if best is None or s[1] < best[1]:
+                best = s
+        if best is None:
             return 0.0
-        leader_braking = max(0.0, -accel)
-        room = max(gap - GUARD_GAP_M - GUARD_HEADWAY_S * v, 0.5 * (gap - GUARD_GAP_M), 0.1)
-        return closing * closing / (2.0 * room) + leader_braking
+        gap = float(best[1]) - y - 0.5 * (veh.length_m + float(best[5]))
+        return _closing_decel_mps2(gap, float(d.state[3]), float(best[3]), float(best[4]))
 
     def _speed_accel(self, vid: str) -> tuple[float, float]:
         """SUMO's speed and acceleration of a vehicle after the last step: from this step's read
@@ -114,7 +145,7 @@ class DriverLoop:
         veh = self.api.vehicle
         return veh.getSpeed(vid), veh.getAcceleration(vid)
 
-    def _guard(self, d: _Driven) -> None:
+    def _guard(self, d: _Driven, states: dict | None = None) -> None:
         """Car-following guard on the model's inputs of this step: when keeping the gap to the
         leader in the own lane needs at least :data:`GUARD_TRIGGER_MPS2` of braking
         (:meth:`_required_decel_mps2`) and the inputs give less, brake that hard, up to the
@@ -124,6 +155,8 @@ class DriverLoop:
         ua, ud, us = (float(q) for q in d.inputs)
         a_model = veh.max_accel_mps2 * ua - veh.max_decel_mps2 * ud
         need = self._required_decel_mps2(d.vehicle_id, float(d.state[3]))
+        if states is not None:
+            need = max(need, self._picture_decel_mps2(d, states))
         decel = min(need, veh.max_decel_mps2)
         if need >= GUARD_TRIGGER_MPS2 and -decel < a_model:
             d.inputs = np.array([0.0, decel / veh.max_decel_mps2, us])

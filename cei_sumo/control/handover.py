@@ -163,7 +163,7 @@ class TakeOverHandBack:
             target = min(target, veh.getFollowSpeed(vid, v, gap, self._speed_accel(lid)[0], veh.getDecel(lid), lid))
         return target
 
-    def _handover_inputs(self, d: _Driven) -> None:
+    def _handover_inputs(self, d: _Driven, states: dict | None = None) -> None:
         """Hand-over phase: hold the through-lane centre, approach SUMO's speed gently (at most
         ``max_sumo_decel_mps2``); the car-following guard (:meth:`_guard`) brakes harder when the
         leader brakes or the gap closes faster than that gentle braking can match."""
@@ -176,7 +176,7 @@ class TakeOverHandBack:
                           veh.max_accel_mps2))
         ua, ud = (a / veh.max_accel_mps2, 0.0) if a >= 0 else (0.0, -a / veh.max_decel_mps2)
         d.inputs = np.array(pursuit_inputs(tuple(d.state), ua, ud, 0.0, veh, params.pure_pursuit), dtype=float)
-        self._guard(d)
+        self._guard(d, states)
 
     def _hand_back(self, vid: str, reason: str) -> None:
         d = self.driven.pop(vid)

@@ -85,7 +85,10 @@ in the vehicle's lane (SUMO's ``getLeader``): when staying above ``g_min = 2 m +
 (:data:`GUARD_GAP_M`, :data:`GUARD_HEADWAY_S`) needs ``c^2 / (2 (g - g_min)) + b_l >=``
 :data:`GUARD_TRIGGER_MPS2` (closing speed ``c``, gap ``g``, the leader's braking ``b_l``) and the
 inputs brake less, the vehicle brakes that hard, up to its maximum. Steering
-stays the model's. ``MergeRecord.guard_steps`` counts these steps.
+stays the model's. The leader is also the nearest vehicle ahead in the area's picture whose body
+overlaps laterally (:data:`~.driving.GUARD_LATERAL_MARGIN_M`): a queued merger standing turned
+or off its lane centre, which SUMO's ``getLeader`` misses (measured: two CEI mergers queued on a
+94 m acceleration lane crept into each other). ``MergeRecord.guard_steps`` counts these steps.
 
 It is also handed back, whatever its state, when its front comes within ``end_margin_m`` of the
 end of its area (the next area's start or the end of the road; ``reason = "end_of_road"``), when
@@ -112,7 +115,7 @@ from dataclasses import replace
 from typing import Iterable
 
 from ..model.multi import DEFAULT_MAX_OTHERS
-from ..params import DESIRED_SPEED_MPS, TRAFFIC_BEHAVIOUR, DriverParams, TrafficBehaviourParams, override
+from ..params import BEHAVIOURS, DESIRED_SPEED_MPS, TRAFFIC_BEHAVIOUR, DriverParams, TrafficBehaviourParams, override
 from ..resources import network_path
 from ..sumo.bridge import EdgeReader, SumoBridge
 from ..sumo.network import MergeFrame, read_merge_areas
@@ -147,7 +150,7 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBeh
     for driven vehicles (``None``: unchanged). ``behaviour``: yielding through drivers and
     impatient waiting mergers (:class:`~.params.TrafficBehaviourParams`, :mod:`.behaviour`),
     default :data:`~.params.TRAFFIC_BEHAVIOUR`; :data:`~.params.PAPER_BEHAVIOUR` for the paper's
-    drivers alone.
+    drivers alone (or their names, ``"traffic"``, ``"paper"``).
     """
 
     def __init__(self, *, ids: Iterable[str] = (), vtypes: Iterable[str] = (), net_file: str | None = None,
@@ -155,8 +158,13 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBeh
                  max_others: int = DEFAULT_MAX_OTHERS, seed: int = 0, take_over_y_m: float = 0.0,
                  hand_back: HandBack = HandBack(), perception_range_m: float = 120.0,
                  highlight: tuple | None = None, desired_speed_mps: float = DESIRED_SPEED_MPS,
-                 show: bool = False, share: float = 1.0, behaviour: TrafficBehaviourParams = TRAFFIC_BEHAVIOUR):
+                 show: bool = False, share: float = 1.0,
+                 behaviour: TrafficBehaviourParams | str = TRAFFIC_BEHAVIOUR):
         self.ids = set(ids)
+        if isinstance(behaviour, str):
+            if behaviour not in BEHAVIOURS:
+                raise ValueError(f"CEIPlugin: behaviour: expected one of {', '.join(BEHAVIOURS)}, got {behaviour!r}")
+            behaviour = BEHAVIOURS[behaviour]
         self.behaviour = behaviour
         self.share = float(share)
         if not 0.0 <= self.share <= 1.0:

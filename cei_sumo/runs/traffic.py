@@ -19,7 +19,8 @@ A traffic scenario (TOML; every key optional, defaults below) says::
     arrivals = "even"         # or "poisson": seeded exponential headways (same for every share)
     [vtype]                   # SUMO vType attributes of all vehicles (cei ones keep 4.4 x 1.8 m)
     sigma = 0.5
-    [cei]                     # CEIPlugin options: max_others, take_over_y_m, perception_range_m
+    [cei]                     # CEIPlugin options: max_others, take_over_y_m, perception_range_m,
+    behaviour = "traffic"     # or "paper": no yielding, no impatience (params.TrafficBehaviourParams)
 
 The ramp vehicles of vType ``cei`` are driven by :class:`~cei_sumo.control.plugin.CEIPlugin`
 (attached as a step listener, exactly as a user would); with ``--no-cei`` the same vehicles
@@ -282,7 +283,8 @@ def run_traffic(config: TrafficConfig, out_dir: str | Path | None = None, use_ce
 
 def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None = None, cei_share: float = 1.0,
                 seed: int = 0, gui: bool = False, use_cei: bool = True, begin_s: float | None = None,
-                end_s: float | None = None, warmup_s: float = 0.0, progress: bool | None = None) -> dict:
+                end_s: float | None = None, warmup_s: float = 0.0, progress: bool | None = None,
+                behaviour: str = "traffic") -> dict:
     """Run a user's ``.sumocfg`` as it is, CEI merging driving vType ``cei_vtype`` (or a seeded
     ``cei_share`` of its vehicles) in every merge area (:mod:`.sumocfg`); returns (and with
     ``out_dir`` writes) the same ``summary.json`` / ``merges.parquet`` as :func:`run_traffic`, the
@@ -290,7 +292,8 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
 
     ``begin_s`` / ``end_s`` override the configuration's begin and end (SUMO's ``--begin`` /
     ``--end``); the flow metrics count the vehicles entering a merge area ``warmup_s`` after
-    the begin or later. A SUMO error raises :class:`~.stepping.SumoRunError` once the partial
+    the begin or later. ``behaviour``: the CEI drivers' traffic behaviours (``traffic``, ``paper``:
+    :data:`~cei_sumo.params.BEHAVIOURS`). A SUMO error raises :class:`~.stepping.SumoRunError` once the partial
     summary is written."""
     from ..control.plugin import CEIPlugin
     from ..sumo.network import read_merge_areas
@@ -321,7 +324,8 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
         counters = [FlowCounter(a.merge_edge_id) for a in areas]
 
         def make_plugin(api):
-            return CEIPlugin(vtypes=[cei_vtype], share=cei_share, seed=seed).attach(api, listen=True) if use_cei else None
+            return (CEIPlugin(vtypes=[cei_vtype], share=cei_share, seed=seed, behaviour=behaviour).attach(api, listen=True)
+                    if use_cei else None)
 
         def more(steps: int) -> bool:
             api = bridge.api
@@ -332,7 +336,7 @@ def run_sumocfg(sumocfg: str | Path, cei_vtype: str, out_dir: str | Path | None 
         sim_s = stepped.steps * STEP_S
         summary = {
             "config": {"sumocfg": str(cfg.path), "cei_vtype": cei_vtype, "cei_share": cei_share, "seed": seed,
-                       "begin_s": begin, "end_s": end, "warmup_s": warmup_s},
+                       "begin_s": begin, "end_s": end, "warmup_s": warmup_s, "behaviour": behaviour},
             "cei": bool(plugin is not None),
             "cei_vehicles": len(plugin.selected) if plugin is not None else 0,
             **stepped.summary(counters[0], areas[0].merge_lane_length_m, sim_s, build_s),

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..params import STEP_S, DriverParams, override
+from ..params import BEHAVIOURS, STEP_S, DriverParams, override
 from ..resources import network_path
 from .parsing import _Bad, _integer, _known, _number, _string, _table
 
@@ -59,10 +59,13 @@ class TrafficConfig:
             if not ok:
                 raise ValueError(f"{name}: expected {expected}, got {getattr(self, name)!r}")
         unknown = set(dict(self.cei)) - {"max_others", "take_over_y_m", "perception_range_m", "seed",
-                                         "merge_params", "through_params"}
+                                         "merge_params", "through_params", "behaviour"}
         if unknown:
             raise ValueError(f"cei: unknown option(s) {sorted(unknown)} (expected max_others, take_over_y_m, "
-                             "perception_range_m)")
+                             "perception_range_m, behaviour)")
+        behaviour = dict(self.cei).get("behaviour", "traffic")
+        if behaviour not in BEHAVIOURS:
+            raise ValueError(f"cei.behaviour: expected one of {', '.join(BEHAVIOURS)}, got {behaviour!r}")
 
 
 RUN_KEYS = ("seed", "network", "duration_s", "warmup_s", "lane_change_model", "flows", "vtype", "cei", "routes")
@@ -79,7 +82,7 @@ FLOW_PARSERS = {"through_veh_per_h": _a_number, "ramp_veh_per_h": _a_number,
                 "cei_every": lambda k, v: _integer(k, v, 0), "cei_share": _a_number, "arrivals": _string}
 """Type check of each ``[flows]`` key (ranges: :meth:`TrafficConfig.validate`)."""
 FLOW_KEYS = tuple(FLOW_PARSERS)
-CEI_KEYS = ("max_others", "take_over_y_m", "perception_range_m", "merge", "through")
+CEI_KEYS = ("max_others", "take_over_y_m", "perception_range_m", "behaviour", "merge", "through")
 ROUTE_KEYS = ("through", "ramp")
 _FIELD_KEY = {"through_veh_per_h": "flows.through_veh_per_h", "ramp_veh_per_h": "flows.ramp_veh_per_h",
               "cei_every": "flows.cei_every", "cei_share": "flows.cei_share", "arrivals": "flows.arrivals"}
