@@ -118,16 +118,21 @@ class DriverLoop:
         return _closing_decel_mps2(gap, v, speed, accel)
 
     def _picture_decel_mps2(self, d: _Driven, states: dict) -> float:
-        """:meth:`_required_decel_mps2` against the nearest vehicle ahead in the area's picture
-        whose body overlaps the driven vehicle's laterally (centres closer than one vehicle
-        width plus :data:`GUARD_LATERAL_MARGIN_M`): SUMO's ``getLeader`` looks along the SUMO
-        lane only, and misses a queued merger ahead that stands turned or off its lane centre,
-        or a merger ahead straddling the lane marking."""
+        """For a vehicle still in the merge lane: :meth:`_required_decel_mps2` against the
+        nearest *merging* vehicle ahead in the area's picture whose body overlaps its own
+        laterally (centres closer than one vehicle width plus :data:`GUARD_LATERAL_MARGIN_M`):
+        SUMO's ``getLeader`` looks along the SUMO lane only, and misses a queued merger ahead that
+        stands turned or off its lane centre, or one straddling the lane marking. Only mergers
+        (a guard braking for a through vehicle ahead mid-merge put a merger in front of its
+        through-lane follower: a collision in 40 s)."""
+        if d.side != "merge":
+            return 0.0
         x, y = float(d.state[0]), float(d.state[1])
         veh = d.params.vehicle
         best = None
         for vid, s in states.items():
-            if vid == d.vehicle_id or s[1] <= y or abs(s[0] - x) >= veh.width_m + GUARD_LATERAL_MARGIN_M:
+            if vid == d.vehicle_id or s[1] <= y or abs(s[0] - x) >= veh.width_m + GUARD_LATERAL_MARGIN_M \
+                    or (d.area, vid) not in self._seen_merging:
                 continue
             if best is None or s[1] < best[1]:
                 best = s

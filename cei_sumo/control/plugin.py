@@ -85,8 +85,8 @@ in the vehicle's lane (SUMO's ``getLeader``): when staying above ``g_min = 2 m +
 (:data:`GUARD_GAP_M`, :data:`GUARD_HEADWAY_S`) needs ``c^2 / (2 (g - g_min)) + b_l >=``
 :data:`GUARD_TRIGGER_MPS2` (closing speed ``c``, gap ``g``, the leader's braking ``b_l``) and the
 inputs brake less, the vehicle brakes that hard, up to its maximum. Steering
-stays the model's. The leader is also the nearest vehicle ahead in the area's picture whose body
-overlaps laterally (:data:`~.driving.GUARD_LATERAL_MARGIN_M`): a queued merger standing turned
+stays the model's. For a vehicle in the merge lane the leader is also the nearest merging vehicle
+ahead in the area's picture whose body overlaps laterally (:data:`~.driving.GUARD_LATERAL_MARGIN_M`): a queued merger standing turned
 or off its lane centre, which SUMO's ``getLeader`` misses (measured: two CEI mergers queued on a
 94 m acceleration lane crept into each other). ``MergeRecord.guard_steps`` counts these steps.
 
