@@ -85,3 +85,25 @@ def test_traffic_file_is_validated_like_a_study_cell(tmp_path):
         path.write_text(text)
         with pytest.raises(ValueError, match=rf"^{re.escape(str(path))}: {re.escape(key)}: "):
             load_traffic(path)
+
+
+def test_traffic_behaviours_are_named_on_in_traffic_runs_and_off_for_the_paper(tmp_path):
+    """The behaviours the paper does not have (yielding through drivers, impatient waiting
+    mergers) are a named parameter set: on by default in the plugin and traffic runs, off by name;
+    the paper's pair runs drive CEIDriver, whose threshold is rho (no raise) unless a caller sets one."""
+    from cei_sumo.control.plugin import CEIPlugin
+    from cei_sumo.model.driver import CEIDriver
+    from cei_sumo.params import PAPER_BEHAVIOUR, TRAFFIC_BEHAVIOUR, DriverParams
+
+    assert TRAFFIC_BEHAVIOUR.yielding and TRAFFIC_BEHAVIOUR.impatience
+    assert not PAPER_BEHAVIOUR.yielding and not PAPER_BEHAVIOUR.impatience
+    assert CEIPlugin(vtypes=["cei"]).behaviour == TRAFFIC_BEHAVIOUR
+    assert CEIPlugin(vtypes=["cei"], behaviour="paper").behaviour == PAPER_BEHAVIOUR
+    driver = CEIDriver(DriverParams(rho=0.6), np.random.default_rng(0), 20.0)
+    assert driver.rho == 0.6 and not driver.replan_requested
+    path = tmp_path / "t.toml"
+    path.write_text('[cei]\nbehaviour = "paper"\n')
+    assert dict(load_traffic(path).cei)["behaviour"] == "paper"
+    path.write_text('[cei]\nbehaviour = "polite"\n')
+    with pytest.raises(ValueError, match=r"cei.behaviour: expected one of paper, traffic, got 'polite'"):
+        load_traffic(path)
