@@ -359,7 +359,7 @@ def describe(summary: dict) -> str:
                f"{s['cei_merged']} merged by the model, {s['merges_stalled']} stalled (handed to SUMO), "
                f"{s['merge_collisions']} collisions; ")
     else:
-        cei = f"{s['cei_vehicles']} CEI-typed vehicles left to SUMO; "
+        cei = f"{s['cei_vehicles']} CEI-typed vehicles left to SUMO; " if s.get("cei_vehicles") else ""
     flow = (f"throughput {s['throughput_veh_per_h']:.0f} veh/h, mean speed {s['mean_speed_mps']:.1f} m/s, "
             f"delay {s['mean_delay_s']:.2f} s (ramp {s['ramp_mean_delay_s']:.2f} s) in the merge area; ")
     speed = (f"{s['steps']} steps in {s['wall_s']:.1f} s wall ({s['real_time_factor']:.2f}x real time); "
