@@ -29,7 +29,7 @@ def test_onramp_sources_rebuild_to_the_same_frame(tmp_path):
         **{**read_merge_network(ONRAMP / "onramp.net.xml").__dict__, "net_file": str(out.resolve())})
 
 
-def test_a_ramp_joining_at_a_junction_names_what_is_missing(tmp_path):
+def test_a_ramp_joining_steeply_at_a_junction_is_a_node_candidate_too_short(tmp_path):
     (tmp_path / "j.nod.xml").write_text(
         '<nodes><node id="a" x="-300" y="0"/><node id="r" x="-200" y="-40"/>'
         '<node id="j" x="0" y="0" radius="0"/><node id="e" x="300" y="0"/></nodes>')
@@ -37,6 +37,9 @@ def test_a_ramp_joining_at_a_junction_names_what_is_missing(tmp_path):
         '<edges><edge id="main" from="a" to="j" numLanes="1"/><edge id="ramp" from="r" to="j" numLanes="1"/>'
         '<edge id="out" from="j" to="e" numLanes="1"/></edges>')
     net = build_network(tmp_path)
-    with pytest.raises(NetworkError, match=r"no merge lane found .*edges main and ramp join edge out at node j "
-                                           r"without an acceleration lane"):
+    # a node merge (SPEC section 10), but the ramp comes in at 11 degrees: within two lane widths of
+    # the through lane over 17.7 m only
+    with pytest.raises(NetworkError, match=r"no usable merge area among 1 candidate\(s\): ramp_0 \+ main_0 -> out_0: "
+                                           r"lane ramp_0 runs within 2 lane widths of main_0 over 17\.7 m before the "
+                                           r"node; the model needs >= 30 m"):
         read_merge_network(net)

@@ -186,6 +186,38 @@ class MergeFrame:
     the ramp (:mod:`.network`)."""
     ramp_edges: tuple[str, ...] = ()
     """The merge edge and the edges (normal and internal) leading onto the merge lane."""
+    kind: str = "lane_end"
+    """``"lane_end"``: the merge lane ends on its edge beside the through lane (an acceleration
+    lane, a lane drop); ``"node"``: the merge lane is a lane of another edge that joins the
+    through lane at a node (zipper or merge connections, no acceleration lane)."""
+    side: str = "right"
+    """Side of the merge lane seen from the through lane, driving forward: ``"right"`` or
+    ``"left"`` (the frame is mirrored, ``x`` stays positive toward the merge lane)."""
+    merge_lane_index: int = 0
+    """SUMO lane index of the merge lane on its edge."""
+    through_lane_index: int = 1
+    """SUMO lane index of the through lane on its edge."""
+    through_edge_id: str = ""
+    """The edge of the through lane at the area's start (``merge_edge_id`` for ``"lane_end"``)."""
+    node_id: str = ""
+    """``"node"`` areas: the node where the merge lane joins the through lane."""
+    merge_lane_ids: tuple[str, ...] = ()
+    """Normal lanes of the merge lane's path in the area (a vehicle in one of them is taken over
+    as a merging vehicle); default ``(merge_lane_id,)``."""
+    through_lane_ids: tuple[str, ...] = ()
+    """Normal lanes of the through lane's path alongside the merge lane (taken over as
+    through-lane vehicles); default ``(through_lane_id,)``."""
+    outer_lane_ids: tuple[str, ...] = ()
+    """Ending lanes beyond the merge lane (a ramp of several lanes): their vehicles stay SUMO's
+    until they are in the merge lane."""
+    merge_lane_width_m: float = math.nan
+    """The merge lane's ``width`` in the network file, m."""
+    through_lane_width_m: float = math.nan
+    """The through lane's ``width`` in the network file, m."""
+    warp_y_m: tuple[float, ...] = ()
+    """``"node"`` areas: merge-frame ``y`` of the lateral scale table (module docstring), m."""
+    warp_scale: tuple[float, ...] = ()
+    """``"node"`` areas: the lateral scale ``k(y) >= 1`` on the merge lane's side at ``warp_y_m``."""
     _curve: Any = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
@@ -195,6 +227,90 @@ class MergeFrame:
                 o, a = np.asarray(self.origin_net), np.asarray(self.along_net)
                 pts = (tuple(o), tuple(o + a))
             object.__setattr__(self, "_curve", _Curve(np.asarray(pts, dtype=float)))
+        if self.side not in ("right", "left"):
+            raise ValueError(f"MergeFrame.side: expected 'right' or 'left', got {self.side!r}")
+        if not self.through_edge_id:
+            object.__setattr__(self, "through_edge_id", self.merge_edge_id)
+        if not self.merge_lane_ids:
+            object.__setattr__(self, "merge_lane_ids", (self.merge_lane_id,))
+        if not self.through_lane_ids:
+            object.__setattr__(self, "through_lane_ids", (self.through_lane_id,))
+
+    # -- mirror and lateral scale (left-side and node areas) -----------------------------------
+
+    @property
+    def _sign(self) -> float:
+        """+1 for a right-side area, -1 for a left-side one (``x`` toward the merge lane)."""
+        return -1.0 if self.side == "left" else 1.0
+
+    def _k(self, y: np.ndarray) -> np.ndarray:
+        if not self.warp_y_m:
+            return np.ones(np.shape(y))
+        return np.interp(y, self.warp_y_m, self.warp_scale)
+
+    def _dk(self, y: np.ndarray) -> np.ndarray:
+        if not self.warp_y_m:
+            return np.zeros(np.shape(y))
+        ys, ks = np.asarray(self.warp_y_m), np.asarray(self.warp_scale)
+        slope = np.diff(ks) / np.diff(ys)
+        i = np.searchsorted(ys, y, side="right") - 1
+        inside = (i >= 0) & (i < len(slope))
+        return np.where(inside, slope[np.clip(i, 0, len(slope) - 1)], 0.0)
+
+    def _scale_out(self, x_u: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Unscaled lateral offset (toward the merge lane) -> merge-frame ``x``."""
+        return np.where(x_u > 0.0, x_u / self._k(y), x_u) if self.warp_y_m else x_u
+
+    def _scale_in(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Merge-frame ``x`` -> unscaled lateral offset (toward the merge lane)."""
+        return np.where(x > 0.0, x * self._k(y), x) if self.warp_y_m else x
+
+    def _theta_out(self, theta_u: Any, x: Any, y: Any) -> Any:
+        """Heading in the unscaled (mirrored) frame -> merge-frame heading at merge ``(x, y)``."""
+        if not self.warp_y_m or x is None:
+            return theta_u
+        theta_u, x, y = np.broadcast_arrays(np.asarray(theta_u, float), np.asarray(x, float), np.asarray(y, float))
+        dx, dy = np.cos(theta_u), np.sin(theta_u)
+        side = x > 0.0
+        dxm = np.where(side, (dx - x * self._dk(y) * dy) / self._k(y), dx)
+        return np.arctan2(dy, dxm)
+
+    def _theta_in(self, theta: Any, x: Any, y: Any) -> Any:
+        """Merge-frame heading at merge ``(x, y)`` -> heading in the unscaled (mirrored) frame."""
+        if not self.warp_y_m or x is None:
+            return theta
+        theta, x, y = np.broadcast_arrays(np.asarray(theta, float), np.asarray(x, float), np.asarray(y, float))
+        dx, dy = np.cos(theta), np.sin(theta)
+        side = x > 0.0
+        dxu = np.where(side, self._k(y) * dx + x * self._dk(y) * dy, dx)
+        return np.arctan2(dy, dxu)
+
+    # -- lanes ------------------------------------------------------------------------------------
+
+    def takes_over(self, road_id: str, lane_index: int) -> bool:
+        """Whether a vehicle on SUMO lane ``road_id``/``lane_index`` may be taken over in this area
+        (the merge lane's or the through lane's path; not the outer ending lanes, not lanes
+        further away)."""
+        lane = f"{road_id}_{lane_index}"
+        return lane in self.merge_lane_ids or lane in self.through_lane_ids
+
+    def lane_role(self, road_id: str, lane_index: int) -> str:
+        """``"merge"``, ``"through"``, ``"outer"`` (an ending lane beyond the merge lane) or ``""``."""
+        lane = f"{road_id}_{lane_index}"
+        if lane in self.merge_lane_ids:
+            return "merge"
+        if lane in self.through_lane_ids:
+            return "through"
+        return "outer" if lane in self.outer_lane_ids else ""
+
+    def arms_on(self, road_id: str, lane_index: int) -> bool:
+        """Whether a selected vehicle on this lane is armed (lane-change mode 0 before take-over,
+        the plugin's docstring): on an edge leading onto the merge lane, and on an edge that
+        carries part of the merge lane's path only in that lane."""
+        if road_id not in self.ramp_edges:
+            return False
+        on_path = {lane.rsplit("_", 1)[0] for lane in self.merge_lane_ids}
+        return road_id not in on_path or f"{road_id}_{lane_index}" in self.merge_lane_ids
 
     # -- points --------------------------------------------------------------------------------
 
@@ -204,21 +320,30 @@ class MergeFrame:
         flat = p.reshape(-1, 2)
         if self._curve.straight:
             rot = np.array([self.lateral_net, self.along_net], dtype=float)
-            return (p - np.asarray(self.origin_net)) @ rot.T
-        s, x = self._curve.project(flat)
-        return np.stack([x, s - self.origin_s_m], axis=-1).reshape(p.shape)
+            if not self.warp_y_m:  # lateral_net points toward the merge lane on either side
+                return (p - np.asarray(self.origin_net)) @ rot.T
+            out = (flat - np.asarray(self.origin_net)) @ rot.T
+            x_u, y = out[:, 0], out[:, 1]
+        else:
+            s, x_r = self._curve.project(flat)
+            x_u, y = self._sign * x_r, s - self.origin_s_m
+        return np.stack([self._scale_out(x_u, y), y], axis=-1).reshape(p.shape)
 
     def to_net(self, xy_merge: Any) -> np.ndarray:
         """Merge-frame ``(..., 2)`` points ``(x, y)`` -> network ``(..., 2)`` ``(x_net, y_net)``, m."""
         p = _as_points(xy_merge, "xy_merge")
-        if self._curve.straight:
+        if self._curve.straight and not self.warp_y_m:
             rot = np.array([self.lateral_net, self.along_net], dtype=float)
             return p @ rot + np.asarray(self.origin_net)
         flat = p.reshape(-1, 2)
+        x_u = self._scale_in(flat[:, 0], flat[:, 1])
+        if self._curve.straight:
+            rot = np.array([self.lateral_net, self.along_net], dtype=float)
+            return (np.stack([x_u, flat[:, 1]], axis=-1) @ rot + np.asarray(self.origin_net)).reshape(p.shape)
         s = flat[:, 1] + self.origin_s_m
         phi = self._curve.phi(s)
         normal = np.stack([np.sin(phi), -np.cos(phi)], axis=-1)
-        return (self._curve.point(s) + flat[:, :1] * normal).reshape(p.shape)
+        return (self._curve.point(s) + (self._sign * x_u)[:, None] * normal).reshape(p.shape)
 
     # -- headings --------------------------------------------------------------------------------
 
@@ -233,34 +358,52 @@ class MergeFrame:
         """Network heading (CCW from ``+x_net``) of merge-frame ``+x`` at ``y = 0``, rad."""
         return math.atan2(self.lateral_net[1], self.lateral_net[0])
 
-    def heading_to_net(self, theta: Any, y_m: Any = 0.0) -> Any:
-        """Merge-frame heading (CCW from merge ``+x``) at ``y`` -> network heading (CCW from ``+x_net``).
+    def heading_to_net(self, theta: Any, y_m: Any = 0.0, x_m: Any = None) -> Any:
+        """Merge-frame heading (CCW from merge ``+x``) at ``(x, y)`` -> network heading (CCW from ``+x_net``).
 
-        Vectorised; the result is wrapped to ``[-pi, pi]``, rad. ``y_m`` matters on curves only.
+        Vectorised; the result is wrapped to ``[-pi, pi]``, rad. ``y_m`` matters on curves and in
+        ``"node"`` areas, ``x_m`` in ``"node"`` areas only (the lateral scale, module docstring).
+        A left-side area mirrors: ``theta = pi/2 - (theta_net - road direction)``.
         """
-        if self._curve.straight:
-            t = np.asarray(theta, dtype=float) + self.lateral_angle_net_rad
-        else:
-            t = np.asarray(theta, dtype=float) + self.tangent_angle_net_rad(y_m) - math.pi / 2
+        theta = self._theta_in(theta, x_m, y_m)
+        if self.side == "right":  # the right-side expressions exactly as before mirroring existed
+            if self._curve.straight:
+                t = np.asarray(theta, dtype=float) + self.lateral_angle_net_rad
+            else:
+                t = np.asarray(theta, dtype=float) + self.tangent_angle_net_rad(y_m) - math.pi / 2
+            return np.arctan2(np.sin(t), np.cos(t))
+        road = self._road_angle(y_m)
+        t = road - (np.asarray(theta, dtype=float) - math.pi / 2)
         return np.arctan2(np.sin(t), np.cos(t))
 
-    def heading_to_merge(self, theta_net: Any, y_m: Any = 0.0) -> Any:
-        """Network heading (CCW from ``+x_net``) at merge-frame ``y`` -> merge-frame heading.
-
-        Vectorised; the result is wrapped to ``[-pi, pi]``, rad. ``y_m`` matters on curves only.
-        """
+    def _road_angle(self, y_m: Any) -> Any:
         if self._curve.straight:
-            t = np.asarray(theta_net, dtype=float) - self.lateral_angle_net_rad
+            return math.atan2(self.along_net[1], self.along_net[0])
+        return self.tangent_angle_net_rad(y_m)
+
+    def heading_to_merge(self, theta_net: Any, y_m: Any = 0.0, x_m: Any = None) -> Any:
+        """Network heading (CCW from ``+x_net``) at merge-frame ``(x, y)`` -> merge-frame heading.
+
+        Vectorised; the result is wrapped to ``[-pi, pi]``, rad; the inverse of :meth:`heading_to_net`.
+        """
+        if self.side == "right":
+            if self._curve.straight:
+                t = np.asarray(theta_net, dtype=float) - self.lateral_angle_net_rad
+            else:
+                t = np.asarray(theta_net, dtype=float) - self.tangent_angle_net_rad(y_m) + math.pi / 2
         else:
-            t = np.asarray(theta_net, dtype=float) - self.tangent_angle_net_rad(y_m) + math.pi / 2
-        return np.arctan2(np.sin(t), np.cos(t))
+            t = math.pi / 2 - (np.asarray(theta_net, dtype=float) - self._road_angle(y_m))
+        t = np.arctan2(np.sin(t), np.cos(t))
+        if self.warp_y_m and x_m is not None:
+            t = self._theta_out(t, x_m, y_m)
+        return t
 
     # -- the road --------------------------------------------------------------------------------
 
     @property
     def straight(self) -> bool:
-        """Whether the frame is affine (a straight road)."""
-        return bool(self._curve.straight)
+        """Whether the frame is affine (a straight road, no lateral scale)."""
+        return bool(self._curve.straight) and not self.warp_y_m
 
     def track(self) -> TrackParams:
         """The road as ``TrackParams`` (lane width, merge-lane length, road length), m."""
@@ -273,10 +416,10 @@ class MergeFrame:
     def lane_index_at(self, x_merge: float) -> int:
         """SUMO lane index of the merge edge whose centre is nearest to merge-frame ``x``, m.
 
-        0 (merge lane, centre ``x = lw``) for ``x > lw / 2``, else 1 (through lane, ``x = 0``);
-        the lane marking ``x = lw / 2`` itself counts as the through lane.
+        ``merge_lane_index`` (centre ``x = lw``) for ``x > lw / 2``, else ``through_lane_index``
+        (``x = 0``); the lane marking ``x = lw / 2`` itself counts as the through lane.
         """
-        return 0 if float(x_merge) > self.lane_width_m / 2.0 else 1
+        return self.merge_lane_index if float(x_merge) > self.lane_width_m / 2.0 else self.through_lane_index
 
 
 def _as_points(xy: Any, name: str) -> np.ndarray:
