@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cei_sumo.sumo.network import NetworkError, build_network, read_merge_network
+from cei_sumo.sumo.network import NetworkError, build_network, read_merge_areas, read_merge_network
 
 ONRAMP = Path(__file__).resolve().parents[1] / "networks" / "onramp"
 
@@ -29,7 +30,7 @@ def test_onramp_sources_rebuild_to_the_same_frame(tmp_path):
         **{**read_merge_network(ONRAMP / "onramp.net.xml").__dict__, "net_file": str(out.resolve())})
 
 
-def test_a_ramp_joining_steeply_at_a_junction_is_a_node_candidate_too_short(tmp_path):
+def test_a_ramp_joining_at_a_junction_is_a_node_area(tmp_path):
     (tmp_path / "j.nod.xml").write_text(
         '<nodes><node id="a" x="-300" y="0"/><node id="r" x="-200" y="-40"/>'
         '<node id="j" x="0" y="0" radius="0"/><node id="e" x="300" y="0"/></nodes>')
@@ -37,9 +38,11 @@ def test_a_ramp_joining_steeply_at_a_junction_is_a_node_candidate_too_short(tmp_
         '<edges><edge id="main" from="a" to="j" numLanes="1"/><edge id="ramp" from="r" to="j" numLanes="1"/>'
         '<edge id="out" from="j" to="e" numLanes="1"/></edges>')
     net = build_network(tmp_path)
-    # a node merge (SPEC section 10), but the ramp comes in at 11 degrees: within two lane widths of
-    # the through lane over 17.7 m only
-    with pytest.raises(NetworkError, match=r"no usable merge area among 1 candidate\(s\): ramp_0 \+ main_0 -> out_0: "
-                                           r"lane ramp_0 runs within 2 lane widths of main_0 over 17\.7 m before the "
-                                           r"node; the model needs >= 30 m"):
-        read_merge_network(net)
+    # no acceleration lane: a node merge (SPEC section 10). The ramp comes in at 11.3 degrees; its
+    # centre is within 3 lane widths (10.5 m) of main_0's over the last 35.2 m before it ends
+    # 3.47 m beside main_0 at the node
+    (area,) = read_merge_areas(net)
+    assert (area.kind, area.side, area.node_id) == ("node", "right", "j")
+    assert (area.merge_lane_ids, area.through_lane_ids) == (("ramp_0",), ("main_0",))
+    assert area.lane_width_m == pytest.approx(3.5)
+    assert area.merge_lane_length_m == pytest.approx((10.5 - 3.466) / math.tan(math.atan2(36.5, 182.5)), abs=0.3)

@@ -346,8 +346,8 @@ class CEIPlugin:
             if vid in self.driven or vid not in roads:
                 continue
             road, lane = roads[vid]
-            on = any((vid, i) not in self._done for i in self._arm_areas.get(road, ())) and (
-                road not in self._merge_edges or lane == 0)
+            on = any((vid, i) not in self._done and self.areas[i].arms_on(road, lane)
+                     for i in self._arm_areas.get(road, ()))
             if on and vid not in self._armed:
                 self._armed[vid] = {"lane_change_mode": veh.getLaneChangeMode(vid)}
                 veh.setLaneChangeMode(vid, 0)
@@ -504,7 +504,7 @@ class CEIPlugin:
 
     def _can_take_over(self, vid: str, i: int, road: tuple[str, int], s: np.ndarray) -> bool:
         area = self.areas[i]
-        return (road[0] == area.merge_edge_id and (vid, i) not in self._done and road[1] in (0, 1)
+        return (area.takes_over(*road) and (vid, i) not in self._done  # merge or through lane (MergeFrame)
                 and s[0] > -area.lane_width_m / 2 and self.take_over_y_m <= s[1] < area.merge_lane_length_m)
 
     def _take_over(self, vid: str, i: int, s: np.ndarray) -> None:
@@ -702,8 +702,8 @@ class CEIPlugin:
                 return "stalled"
         else:
             d.standing_since_s = None
-        if d.role == "through" and s[1] <= frame.merge_lane_length_m:
-            return ""
+        if (d.role == "through" or frame.kind == "node") and s[1] <= frame.merge_lane_length_m:
+            return ""  # a node area's merge lane is another edge's: merged only past its end
         if d.handover_since_s is None and (abs(s[0]) > rule.lateral_tol_m
                                            or abs(s[2] - math.pi / 2) > rule.heading_tol_rad):
             return ""

@@ -60,7 +60,7 @@ MAX_AREA_BEYOND_MERGE_M = 1000.0
 MIN_MERGE_LANE_M = 30.0
 """Shortest merge lane (``merge_lane_length_m``) of an area; shorter ones are skipped, m. The
 model needs a few seconds beside the through lane: 30 m are 1.1 s at 27.8 m/s."""
-NODE_BAND_LANES = 2.0
+NODE_BAND_LANES = 3.0
 """A ``"node"`` area's merge lane starts where the joining lane's centre comes within this many
 lane widths of the through lane's centre (module docstring); also the largest lateral scale."""
 NODE_MAX_ANGLE_DEG = 30.0
@@ -365,7 +365,7 @@ def _lanes_in(lanes: list[Any], frame: MergeFrame, y_from: float, y_to: float) -
         if lane.getEdge().getFunction() != "":
             continue
         ys = frame.to_merge(_shape(lane))[:, 1]
-        if ys.max() > y_from and ys.min() < y_to and lane.getID() not in out:
+        if ys.max() > y_from + 0.5 and ys.min() < y_to - 0.5 and lane.getID() not in out:
             out.append(lane.getID())
     return tuple(out)
 
@@ -435,8 +435,7 @@ def _node_area(path: Path, net: Any, merge_lane: Any, through_lane: Any, conn: A
         net_file=str(path), origin_net=frame.origin_net, along_net=frame.along_net,
         lateral_net=frame.lateral_net, lane_width_m=lw, merge_lane_length_m=merge_len, road_length_m=road_len,
         merge_edge_id=merge_lane.getEdge().getID(), merge_lane_id=merge_lane.getID(),
-        through_lane_id=through_lane.getID(), route_edges=_route([lane for lane in through_path if lane in area_lanes
-                                                                  or lane is through_lane]),
+        through_lane_id=through_lane.getID(), route_edges=_route(area_lanes),
         min_radius_m=radius, perceived_edges=tuple(perceived), ramp_edges=tuple(sorted(ramp_edges)),
         kind="node", side=side, merge_lane_index=merge_lane.getIndex(), through_lane_index=through_lane.getIndex(),
         through_edge_id=through_lane.getEdge().getID(), node_id=node_id,

@@ -82,7 +82,7 @@ def pose_to_net(frame: MergeFrame, x: float, y: float, theta: float, length_m: f
         theta_net = float(frame.heading_to_net(theta))
         return front_from_centre(frame.to_net(np.array([x, y])), theta_net, length_m), theta_net
     front = np.array([x + 0.5 * length_m * math.cos(theta), y + 0.5 * length_m * math.sin(theta)])
-    return frame.to_net(front), float(frame.heading_to_net(theta, front[1]))
+    return frame.to_net(front), float(frame.heading_to_net(theta, front[1], front[0]))
 
 
 def poses_to_merge(frame: MergeFrame, front_net, theta_net, length_m) -> np.ndarray:
@@ -94,7 +94,7 @@ def poses_to_merge(frame: MergeFrame, front_net, theta_net, length_m) -> np.ndar
         xy = frame.to_merge(centre_from_front(front_net, theta_net, length_m[..., None]))
         return np.column_stack([xy, frame.heading_to_merge(theta_net)])
     front = frame.to_merge(front_net)
-    theta = frame.heading_to_merge(theta_net, front[:, 1])
+    theta = frame.heading_to_merge(theta_net, front[:, 1], front[:, 0])
     centre = front - 0.5 * length_m[:, None] * np.column_stack([np.cos(theta), np.sin(theta)])
     return np.column_stack([centre, theta])
 
