@@ -1,4 +1,4 @@
-"""Command line: ``cei-sumo run | batch | traffic | report | net build | replay | animate``.
+"""Command line: ``cei-sumo run | batch | traffic | report | net build | net inspect | replay | animate``.
 
 Bad input (a value out of range, a missing or malformed file, a network without a merge
 lane) prints one line naming what is wrong and exits with code 2; ``--debug`` shows the
@@ -153,6 +153,21 @@ def _net_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _net_inspect(args: argparse.Namespace) -> int:
+    from .resources import network_path
+    import json
+
+    from .sumo.area_report import describe_areas
+    from .sumo.network import inspect_network
+
+    found = inspect_network(network_path(args.net))
+    if args.json:
+        print(json.dumps(describe_areas(found), indent=2))
+    else:
+        print("\n".join(describe_areas(found, text=True)))
+    return 0
+
+
 def _traffic(args: argparse.Namespace) -> int:
     from .resources import scenario_path
     from .runs.traffic import describe, load_traffic, run_sumocfg, run_traffic
@@ -267,6 +282,10 @@ def build_parser() -> argparse.ArgumentParser:
     nb.add_argument("source", nargs="?", default=None, help="folder with *.nod.xml/*.edg.xml (default networks/merge)")
     nb.add_argument("-o", "--output", default=None, help="output .net.xml (default: beside the sources)")
     nb.set_defaults(func=_net_build)
+    ni = net_sub.add_parser("inspect", help="list the merge areas of a network and the candidates skipped, with why")
+    ni.add_argument("net", help="a .net.xml, or a packaged network's name (merge, onramp ...)")
+    ni.add_argument("--json", action="store_true", help="print JSON instead of text")
+    ni.set_defaults(func=_net_inspect)
 
     b = sub.add_parser("batch", help="run a scenario file's experiment")
     b.add_argument("scenario", help="scenario TOML file, or a packaged scenario's name (paper, smoke ...)")
