@@ -10,6 +10,7 @@ lane on the right (SPEC section 10). Helpers for the tests, not a test module.
   left, lane 0 is the left lane.
 - :func:`build_two_lane_ramp`: a 2-lane ramp onto a 4-lane edge ``acc`` whose two right lanes end
   (``down`` has 2 lanes).
+- :func:`build_split_acceleration_lane`: an acceleration lane across two edges.
 
 Each returns the ``.net.xml``; :func:`write_routes` writes random departures for it.
 """
@@ -97,7 +98,7 @@ VTYPES = """  <vType id="car" length="4.4" width="1.8" sigma="0"/>
 
 
 ROUTES = {"node": ("in out", "ramp out"), "lefthand": ("in out-AddedOnRampEdge out", "ramp out-AddedOnRampEdge out"),
-          "two_lane_ramp": ("in acc down", "ramp acc down")}
+          "two_lane_ramp": ("in acc down", "ramp acc down"), "split": ("in acc1 acc2 out", "ramp acc1 acc2 out")}
 """The through and ramp routes (edges) of the networks above."""
 
 
@@ -114,3 +115,25 @@ def write_routes(path: Path, network: str, vehicles: list[tuple[str, str, float]
     deps.sort(key=lambda d: d[0])
     path.write_text("<routes>\n" + VTYPES + "\n".join(rows + [d for _, d in deps]) + "\n</routes>\n")
     return path
+
+
+def build_split_acceleration_lane(folder: Path, first_m: float = 120.0, second_m: float = 130.0) -> Path:
+    """A ramp onto the 3-lane ``acc1`` whose lane 0 goes on into the 3-lane ``acc2`` and ends there
+    (an acceleration lane mapped across a node, as OpenStreetMap imports split roads), then the
+    2-lane ``out``."""
+    x1, xm, x2 = 600.0, 600.0 + first_m, 600.0 + first_m + second_m
+    nodes = ['<node id="a" x="0" y="0"/>', f'<node id="j1" x="{x1}" y="0"/>', f'<node id="m" x="{xm}" y="0"/>',
+             f'<node id="j2" x="{x2}" y="0"/>', '<node id="r" x="300" y="-60"/>', f'<node id="z" x="{x2 + 900}" y="0"/>']
+    edges = ['<edge id="in" from="a" to="j1" numLanes="2" speed="33.33"/>',
+             '<edge id="ramp" from="r" to="j1" numLanes="1" speed="22.22"/>',
+             '<edge id="acc1" from="j1" to="m" numLanes="3" speed="33.33"/>',
+             '<edge id="acc2" from="m" to="j2" numLanes="3" speed="33.33"/>',
+             '<edge id="out" from="j2" to="z" numLanes="2" speed="33.33"/>']
+    cons = ['<connection from="in" to="acc1" fromLane="0" toLane="1"/>',
+            '<connection from="in" to="acc1" fromLane="1" toLane="2"/>',
+            '<connection from="ramp" to="acc1" fromLane="0" toLane="0"/>',
+            *[f'<connection from="acc1" to="acc2" fromLane="{i}" toLane="{i}"/>' for i in range(3)],
+            '<connection from="acc2" to="out" fromLane="1" toLane="0"/>',
+            '<connection from="acc2" to="out" fromLane="2" toLane="1"/>']
+    _write(folder, nodes, edges, cons)
+    return _netconvert(folder)

@@ -27,11 +27,13 @@ from cei_sumo.sumo.areas import NODE_BAND_LANES, routes_without_area
 from cei_sumo.sumo.bridge import pose_to_net, poses_to_merge
 from cei_sumo.sumo.network import NetworkError, inspect_network, netconvert_binary, read_merge_areas
 from motorways import run_loop
-from node_networks import build_lefthand, build_node_merge, build_two_lane_ramp, write_routes
+from node_networks import (build_lefthand, build_node_merge, build_split_acceleration_lane, build_two_lane_ramp,
+                           write_routes)
 
 BUILD = {"node": lambda d: build_node_merge(d, "right"), "node_left": lambda d: build_node_merge(d, "left"),
-         "lefthand": build_lefthand, "two_lane_ramp": build_two_lane_ramp}
-ROUTES = {"node": "node", "node_left": "node", "lefthand": "lefthand", "two_lane_ramp": "two_lane_ramp"}
+         "lefthand": build_lefthand, "two_lane_ramp": build_two_lane_ramp, "split": build_split_acceleration_lane}
+ROUTES = {"node": "node", "node_left": "node", "lefthand": "lefthand", "two_lane_ramp": "two_lane_ramp",
+          "split": "split"}
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +102,16 @@ def test_two_lane_ramp_merges_from_its_inner_ending_lane(nets):
     # the outer ending lane is two lane widths out, beyond the merge lane
     outer = np.array(_lane(nets["two_lane_ramp"], "acc_0").getShape())
     assert a.to_merge(outer)[:, 0] == pytest.approx(2 * 3.2, abs=0.01)
+
+
+def test_acceleration_lane_split_across_a_node_is_one_merge_lane(nets):
+    found, a = _only(nets["split"])
+    assert (a.kind, a.side, a.merge_edge_id, a.merge_lane_id) == ("lane_end", "right", "acc2", "acc2_0")
+    assert a.merge_lane_ids == ("acc1_0", "acc2_0") and a.through_lane_ids == ("acc1_1", "acc2_1")
+    assert a.takes_over("acc1", 0) and a.takes_over("acc1", 1) and not a.takes_over("acc1", 2)
+    assert a.arms_on("ramp", 0) and a.arms_on("acc1", 0) and not a.arms_on("acc1", 1)
+    lengths = [_lane(nets["split"], lane).getLength() for lane in ("acc1_0", ":m_0_0", "acc2_0")]
+    assert a.merge_lane_length_m == pytest.approx(sum(lengths), abs=0.2)
 
 
 # -- the frame ----------------------------------------------------------------------------------

@@ -302,7 +302,9 @@ def _lane_end_area(path: Path, net: Any, edge: Any, merge_idx: int, through_idx:
     merge_lane, through_lane = edge.getLanes()[merge_idx], edge.getLanes()[through_idx]
     reach = merge_lane.getLength() + MAX_AREA_BEYOND_MERGE_M + BEYOND_END_M
     lanes, area_lanes, upstream, ref, start, end = _road(path, net, through_lane, stop_edges, reach)
-    merge_pts = _shape(merge_lane)
+    before = _side_by_side_upstream(net, merge_lane, through_lane)
+    merge_path = [lane for p in before for lane in (p[0], *p[2])] + [merge_lane]
+    merge_pts = _polyline(merge_path) if before else _shape(merge_lane)
     ids = (edge.getID(), merge_lane.getID(), through_lane.getID())
     frame, straight, extra = _frame(path, ref, start, end, merge_pts[0], ids)
     radius = _radius(frame, straight, end)
@@ -331,8 +333,8 @@ def _lane_end_area(path: Path, net: Any, edge: Any, merge_idx: int, through_idx:
     if merge_len < MIN_MERGE_LANE_M:
         raise _Unusable(f"merge lane {merge_lane.getID()} is {merge_len:.1f} m long; the model needs "
                         f">= {MIN_MERGE_LANE_M:g} m (cei_sumo.sumo.areas.MIN_MERGE_LANE_M)")
-    ramp = _backward(net, merge_lane, APPROACH_M, first=False)
-    onto_merge = {c.getFromLane().getEdge().getID() for c in merge_lane.getIncomingConnections()}
+    ramp = _backward(net, merge_path[0], APPROACH_M, first=False) + merge_path[:-1]
+    onto_merge = {c.getFromLane().getEdge().getID() for c in merge_path[0].getIncomingConnections()}
     outer_lanes = [edge.getLanes()[i] for i in outer]
     for lane in outer_lanes:
         ramp += _backward(net, lane, APPROACH_M, first=False)
@@ -346,9 +348,39 @@ def _lane_end_area(path: Path, net: Any, edge: Any, merge_idx: int, through_idx:
         ramp_edges=tuple(sorted(onto_merge | {lane.getEdge().getID() for lane in ramp} | {edge.getID()})),
         kind="lane_end", side=side, merge_lane_index=merge_idx, through_lane_index=through_idx,
         outer_lane_ids=tuple(lane.getID() for lane in outer_lanes),
+        merge_lane_ids=tuple(p[0].getID() for p in before) + (merge_lane.getID(),),
+        through_lane_ids=tuple(p[1].getID() for p in before) + (through_lane.getID(),),
         merge_lane_width_m=float(merge_lane.getWidth()), through_lane_width_m=float(through_lane.getWidth()),
         **extra,
     )
+
+
+MAX_SPLIT_LANE_M = 1000.0
+"""How far upstream a ``"lane_end"`` merge lane is followed across nodes while it runs beside its
+through lane on one edge (an acceleration lane split into several edges), m."""
+
+
+def _side_by_side_upstream(net: Any, merge_lane: Any, through_lane: Any) -> list[tuple[Any, Any, list]]:
+    """The lanes before a merge lane and its through lane while they are neighbours on one
+    normal edge and lead only into them (an acceleration lane mapped across several edges, as
+    OpenStreetMap imports split roads at every node): ``[(merge part, through part, via lanes of
+    the merge part's connection), ...]``, upstream first; empty for an acceleration lane that
+    starts at its edge (``--ramps.guess``)."""
+    out: list[tuple[Any, Any, list]] = []
+    m, t, length = merge_lane, through_lane, 0.0
+    while length < MAX_SPLIT_LANE_M:
+        into_m = _normal_incoming(m)
+        if len(into_m) != 1:
+            break
+        p = into_m[0].getFromLane()
+        qs = [c.getFromLane() for c in _normal_incoming(t) if c.getFromLane().getEdge() is p.getEdge()]
+        if (not qs or abs(qs[0].getIndex() - p.getIndex()) != 1 or p.getEdge() is m.getEdge()
+                or len(_normal_onward(p)) != 1 or any(q[0].getEdge() is p.getEdge() for q in out)):
+            break
+        out.insert(0, (p, qs[0], _via_lanes(net, into_m[0])))
+        length += p.getLength()
+        m, t = p, qs[0]
+    return out
 
 
 def _resample(poly: np.ndarray, step_m: float) -> np.ndarray:
