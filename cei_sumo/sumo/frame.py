@@ -21,6 +21,17 @@ SUMO's lane centre line.
   (``t`` the smoothed tangent) by Newton's method from the nearest point of the polyline.
 - headings: ``theta = theta_net - phi(s) + pi/2`` (``theta = pi/2``: along the road).
 
+**Left-side areas** (``side = "left"``: a merge lane left of its through lane, a ``lefthand``
+network) mirror the frame: ``x`` is the offset along the *left* normal, so ``x`` stays positive
+toward the merge lane, and ``theta = pi/2 - (theta_net - phi(s))``. The model is unchanged (its
+physics is symmetric under the reflection).
+
+**Lateral scale of ``"node"`` areas** (:mod:`.areas`): on the merge lane's side (``x > 0``) the
+offset ``u`` along the normal is divided by ``k(y) >= 1`` (``warp_y_m``/``warp_scale``, linear in
+between, ``k = 1`` beyond the table's end): ``x = u / k(y)``. ``k`` is the joining lane's real
+offset over ``lw``, so that lane's centre is at ``x = lw``. ``y`` is unchanged, so the mapping
+round-trips exactly; headings follow the Jacobian, ``dx = (du - x k'(y) dy) / k``.
+
 **What the model approximates** (stated, not corrected): the CEI model (bicycle, beliefs,
 risks) runs in ``(x, y)`` as if the road were straight. On a curve of radius ``R`` a lateral
 offset ``x`` changes path lengths by the factor ``1 - x/R`` (0.35 % at ``R = 1 km``,

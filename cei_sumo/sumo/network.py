@@ -8,33 +8,39 @@ Frames (``shared/SPEC.md`` section 1; all lengths in m, angles in rad):
   vehicle angle, degrees clockwise from north, is the bridge's business, SPEC section 1.)
 - **Merge frame** (the paper's): ``y`` longitudinal along the driving direction, ``y = 0`` at the
   start of the merge lane; ``x`` lateral, through-lane centre at ``x = 0``, merge-lane centre at
-  ``x = +lw`` (the merge lane is on the driver's right). Headings ``theta`` counter-clockwise
+  ``x = +lw`` (toward the merge lane, on either side). Headings ``theta`` counter-clockwise
   from merge ``+x``; ``theta = pi/2`` drives along the road.
 
 The frames are derived from the network itself, never from constants (SPEC sections 1 and 10),
 so a rotated or shifted copy of the network gives the same merge-frame results. A network holds
 one or more **merge areas** (:func:`read_merge_areas`), each with its own :class:`MergeFrame`:
 
-1. **Merge lane**: the rightmost lane (SUMO index 0) of a normal edge with ``k >= 2`` lanes that
-   has no onward connection while its left neighbour (index 1, the **through lane**) continues:
-   an acceleration lane (``netconvert --ramps.guess`` builds an ``...-AddedOnRampEdge`` with one
-   lane more than the road) or a lane drop. Lanes further left stay SUMO's.
+1. **Merge lane** (:mod:`.areas`, which finds them): kind ``"lane_end"``, the inner one of the
+   outer lanes of a normal edge that end (no onward connection) while the next lane inward,
+   the **through lane**, continues: an acceleration lane (``netconvert --ramps.guess`` builds an
+   ``...-AddedOnRampEdge`` with one lane more than the road), a lane drop, a ramp of several
+   lanes (the outer ending lanes stay SUMO's), on the right or on the left (the frame is
+   mirrored, :mod:`.frame`); or kind ``"node"`` (:mod:`.node_areas`), a lane of another edge
+   joining the through lane at a node (zipper or merge connections). Lanes further away stay
+   SUMO's.
 2. **Through road**: the through lane's connections followed downstream (the straightest one
    where there are several; through internal lanes where the network has them), until the road
-   ends, the next area's merge edge starts, or ``MAX_AREA_BEYOND_MERGE_M`` beyond the merge lane;
-   its normal edges are ``route_edges``. The area ends there (``road_length_m``).
+   ends, the next area's through edge starts, or ``MAX_AREA_BEYOND_MERGE_M`` beyond the merge
+   lane; its normal edges are ``route_edges``. The area ends there (``road_length_m``).
 3. **Reference line**: the through lane's centre line from ``APPROACH_M`` upstream of the merge
    edge (its straightest predecessors) to ``BEYOND_END_M`` beyond the area's end, normal and
    internal lanes as SUMO has them. If every point lies within ``STRAIGHT_TOLERANCE_M`` (1 cm)
    of the line from the through lane's first point to the area's end, the frame is that straight
-   line (affine: ``along_net`` from start to end, ``lateral_net`` turned -90 degrees); otherwise
-   it is the curvilinear frame of :mod:`.frame`, refused below ``MIN_RADIUS_M`` (250 m).
-4. ``origin_net`` is the foot of the merge lane's first shape point on the reference line;
+   line (affine: ``along_net`` from start to end, ``lateral_net`` turned toward the merge lane);
+   otherwise it is the curvilinear frame of :mod:`.frame`, refused below ``MIN_RADIUS_M`` (250 m).
+4. ``origin_net`` is the foot of the merge lane's first shape point on the reference line (a
+   ``"node"`` area: where the joining lane comes within ``NODE_BAND_LANES`` lane widths);
    ``lane_width_m`` the merge lane's measured offset (checked against the lanes' ``width``
    attributes: the model's lane width follows the network, 3.2 m with netconvert's defaults);
    ``merge_lane_length_m`` the ``y`` of its last point.
-5. ``perceived_edges`` (the plugin reads vehicles there) and ``ramp_edges`` (edges leading onto
-   the merge lane) are the ids the plugin needs, so it never reads the network again.
+5. ``perceived_edges`` (the plugin reads vehicles there), ``ramp_edges`` (edges leading onto
+   the merge lane) and the lane ids of the area (``MergeFrame.takes_over``, ``arms_on``) are what
+   the plugin needs, so it never reads the network again.
 
 Candidates that give no usable area are skipped with a warning when others are usable; without
 any, ``NetworkError`` names the first ``LISTED_CANDIDATES`` candidates and why.
@@ -42,7 +48,6 @@ any, ``NetworkError`` names the first ``LISTED_CANDIDATES`` candidates and why.
 
 from __future__ import annotations
 
-import math
 import subprocess
 import warnings
 from pathlib import Path
