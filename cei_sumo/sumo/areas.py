@@ -67,11 +67,26 @@ class NetworkAreas:
 def _lane_end_area(path: Path, net: Any, edge: Any, merge_idx: int, through_idx: int, outer: tuple[int, ...],
                    stop_edges: set[str]) -> MergeFrame:
     """A ``"lane_end"`` area (module docstring): merge lane ``merge_idx`` of ``edge`` ends beside
-    its continuing neighbour ``through_idx``."""
+    its continuing neighbour ``through_idx``. The merge lane is followed upstream across nodes
+    while it runs beside its through lane (:func:`_side_by_side_upstream`); if that longer lane
+    gives no usable area (a curve upstream, lanes that part), the edge's own part is tried."""
+    merge_lane, through_lane = edge.getLanes()[merge_idx], edge.getLanes()[through_idx]
+    before = _side_by_side_upstream(net, merge_lane, through_lane)
+    while True:
+        try:
+            return _lane_end_area_from(path, net, edge, merge_idx, through_idx, outer, stop_edges, before)
+        except _Unusable:
+            if not before:
+                raise
+            before = before[1:]
+
+
+def _lane_end_area_from(path: Path, net: Any, edge: Any, merge_idx: int, through_idx: int, outer: tuple[int, ...],
+                        stop_edges: set[str], before: list) -> MergeFrame:
     merge_lane, through_lane = edge.getLanes()[merge_idx], edge.getLanes()[through_idx]
     reach = merge_lane.getLength() + MAX_AREA_BEYOND_MERGE_M + BEYOND_END_M
-    lanes, area_lanes, upstream, ref, start, end = _road(path, net, through_lane, stop_edges, reach)
-    before = _side_by_side_upstream(net, merge_lane, through_lane)
+    back = APPROACH_M + sum(p[0].getLength() for p in before)
+    lanes, area_lanes, upstream, ref, start, end = _road(path, net, through_lane, stop_edges, reach, back)
     merge_path = [lane for p in before for lane in (p[0], *p[2])] + [merge_lane]
     merge_pts = _polyline(merge_path) if before else _shape(merge_lane)
     ids = (edge.getID(), merge_lane.getID(), through_lane.getID())
@@ -124,9 +139,11 @@ def _lane_end_area(path: Path, net: Any, edge: Any, merge_idx: int, through_idx:
     )
 
 
-MAX_SPLIT_LANE_M = 1000.0
-"""How far upstream a ``"lane_end"`` merge lane is followed across nodes while it runs beside its
-through lane on one edge (an acceleration lane split into several edges), m."""
+MAX_SPLIT_LANE_M = 500.0
+"""A ``"lane_end"`` merge lane is followed upstream across nodes while it runs beside its through
+lane on one edge (an acceleration lane split into several edges) up to this length in all; the
+outer lane of a long 2-lane ramp, side by side with the inner one from the ramp's start, is
+cut there, m."""
 
 
 def _side_by_side_upstream(net: Any, merge_lane: Any, through_lane: Any) -> list[tuple[Any, Any, list]]:
@@ -136,12 +153,14 @@ def _side_by_side_upstream(net: Any, merge_lane: Any, through_lane: Any) -> list
     the merge part's connection), ...]``, upstream first; empty for an acceleration lane that
     starts at its edge (``--ramps.guess``)."""
     out: list[tuple[Any, Any, list]] = []
-    m, t, length = merge_lane, through_lane, 0.0
-    while length < MAX_SPLIT_LANE_M:
+    m, t, length = merge_lane, through_lane, merge_lane.getLength()
+    while True:
         into_m = _normal_incoming(m)
         if len(into_m) != 1:
             break
         p = into_m[0].getFromLane()
+        if length + p.getLength() > MAX_SPLIT_LANE_M:
+            break
         qs = [c.getFromLane() for c in _normal_incoming(t) if c.getFromLane().getEdge() is p.getEdge()]
         if (not qs or abs(qs[0].getIndex() - p.getIndex()) != 1 or p.getEdge() is m.getEdge()
                 or len(_normal_onward(p)) != 1 or any(q[0].getEdge() is p.getEdge() for q in out)):

@@ -123,15 +123,20 @@ class _Curve:
     def nearest_s(self, q: np.ndarray) -> np.ndarray:
         """Arc length of the nearest point of the (extended) polyline to each point ``q (n, 2)``."""
         d = q[:, None, :] - self.p[None, :-1, :]
-        u = np.einsum("nmk,mk->nm", d, self.t)
-        lo = np.zeros(len(self.t))
+        u_free = np.einsum("nmk,mk->nm", d, self.t)
         hi = np.diff(self.s)
-        lo[0], hi[-1] = -np.inf, np.inf  # the extensions beyond both ends
-        u = np.clip(u, lo, hi)
+        u = np.clip(u_free, 0.0, hi)
         foot = self.p[None, :-1, :] + u[..., None] * self.t[None]
         dist = np.hypot(*(q[:, None, :] - foot).transpose(2, 0, 1))
         j = np.argmin(dist, axis=1)
-        return self.s[j] + u[np.arange(len(q)), j]
+        rows = np.arange(len(q))
+        s = self.s[j] + u[rows, j]
+        # the extensions beyond both ends, for points whose nearest point is an end of the line
+        # (not for a point that is merely near the extended line of a far-away end segment)
+        before = (j == 0) & (u_free[:, 0] < 0.0)
+        after = (j == len(self.t) - 1) & (u_free[:, -1] > hi[-1])
+        s = np.where(before, u_free[:, 0], s)
+        return np.where(after, self.s[-2] + u_free[:, -1], s)
 
     def project(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(s, x)`` of points ``q (n, 2)``: ``q = P(s) + x n(s)`` (module docstring)."""

@@ -185,12 +185,13 @@ def _edges_of(lanes: list[Any]) -> list[str]:
     return out
 
 
-def _road(path: Path, net: Any, through_lane: Any, stop_edges: set[str], reach_m: float):
+def _road(path: Path, net: Any, through_lane: Any, stop_edges: set[str], reach_m: float, back_m: float = APPROACH_M):
     """The through road of an area: ``(lanes, area_lanes, upstream, ref, start, end)``: lanes
     downstream of the through lane (and the prefix up to the next area), straightest lanes
-    upstream, the reference polyline, the through lane's first point and the area's end point."""
+    ``back_m`` upstream, the reference polyline, the through lane's first point and the area's
+    end point."""
     lanes, area_lanes = _forward(net, through_lane, stop_edges, reach_m)
-    upstream = _backward(net, through_lane, APPROACH_M)
+    upstream = _backward(net, through_lane, back_m)
     ref = _polyline(upstream + lanes)
     start = _shape(through_lane)[0]
     nxt = [lane for lane in lanes[len(area_lanes):] if lane.getEdge().getID() in stop_edges]
