@@ -238,3 +238,26 @@ def test_cei_vehicles_merge_in_sumo(nets, name, tmp_path):
         assert abs(rec.jump_lateral_m) <= cei.hand_back_rule.lateral_tol_m + 0.02, rec
         if area.kind == "node":  # handed back past the node, on the through road
             assert rec.hand_back_y_m >= area.merge_lane_length_m, rec
+
+
+@pytest.mark.sumo
+def test_a_vehicle_merged_before_the_node_is_on_the_through_road_for_sumo(nets, tmp_path):
+    """Through traffic CEI too, and a SUMO car ahead of a CEI merger on the ramp (c1 before m3):
+    a merger the model moves into the through lane before the node is put on the through lane's
+    edge (SUMO would otherwise place it off the network, unseen by its drivers and by
+    ``getLeader``; measured: m3 then ran into c1 where the ramp joins)."""
+    vehicles = RAMP_VEHICLES + [("c1", "car", 17.0), ("m3", "cei", 19.0)]
+    routes = write_routes(tmp_path / "r.rou.xml", "node", vehicles, through_every_s=2.0)
+    routes.write_text(routes.read_text().replace('type="car" route="main"', 'type="cei" route="main"'))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cei, facts = run_loop(nets["node_left"], routes, end_s=60.0)
+    (area,) = cei.areas
+    assert facts["teleports"] == 0 and facts["sumo_collisions"] == []
+    assert all(rec.collision_with == "" for rec in cei.merge_records)
+    merges = [r for r in cei.merge_records if r.role == "merge"]
+    assert sorted(r.vehicle_id for r in merges) == ["m0", "m1", "m2", "m3"]
+    assert all(r.hand_back_reason == "merged" for r in merges)
+    assert any(r.role == "through" for r in cei.merge_records)
+    early = {r.vehicle_id for r in merges if r.crossing_y_m < area.merge_lane_length_m - 10.0}
+    assert early and early <= {vid for vid, st in cei.bridge._onto_through.items() if st == ("done",)}

@@ -156,6 +156,9 @@ class SumoBridge:
         self.api = None
         self._label: str | None = None
         self.controlled: dict[str, VehicleParams] = {}
+        self._onto_through: dict[str, tuple] = {}
+        """Vehicles of ``"node"`` areas moved onto the through road before the node
+        (:meth:`_node_route`): ``vid -> (stage, edge, lane index, new route)``."""
         self._route_id: str | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -324,9 +327,45 @@ class SumoBridge:
         x, y, theta, v = (float(s) for s in state)
         (fx, fy), theta_net = pose_to_net(frame, x, y, theta, length)
         self.api.vehicle.setSpeed(vehicle_id, max(v, 0.0))
+        edge, lane, keep = self._node_route(vehicle_id, frame, x, y) if frame.kind == "node" else ("", -1, 3)
         self.api.vehicle.moveToXY(
-            vehicle_id, "", -1, float(fx), float(fy), float(sumo_angle_deg(theta_net)), keepRoute=3
+            vehicle_id, edge, lane, float(fx), float(fy), float(sumo_angle_deg(theta_net)), keepRoute=keep
         )
+
+    def _node_route(self, vehicle_id: str, frame: MergeFrame, x: float, y: float) -> tuple[str, int, int]:
+        """``moveToXY``'s edge, lane and ``keepRoute`` for a vehicle driven in a ``"node"`` area.
+
+        Before the node the merge lane is another edge than the through lane: a vehicle the model
+        has moved into the through lane (``x < lw / 2``) there would still be on its ramp in
+        SUMO's eyes, placed off the network once it is 2.5 m from the ramp lane (half the lane
+        and vehicle widths), invisible to SUMO's drivers and to ``getLeader``. So it is moved onto
+        the through lane's edge once (``keepRoute=2``: SUMO's route is then that edge alone) and,
+        in the next step, given the through road's edges up to the node and its own route from
+        the joined edge on (``setRoute``). Otherwise ``("", -1, 3)``: the route is kept.
+        """
+        veh = self.api.vehicle
+        stage = self._onto_through.get(vehicle_id)
+        if stage is not None and stage[0] == "route":
+            if veh.getRoadID(vehicle_id) == stage[1]:
+                veh.setRoute(vehicle_id, list(stage[3]))
+                self._onto_through[vehicle_id] = ("done",)
+                return "", -1, 3
+            stage = ("move",) + stage[1:]
+        if stage is None:
+            if x >= frame.lane_width_m / 2 or y >= frame.merge_lane_length_m or not frame.through_lane_starts_m:
+                return "", -1, 3
+            route, i = list(veh.getRoute(vehicle_id)), int(veh.getRouteIndex(vehicle_id))
+            ramp = {lane.rsplit("_", 1)[0] for lane in frame.merge_lane_ids}
+            if not 0 <= i < len(route) or route[i] not in ramp or frame.target_edge_id not in route[i:]:
+                return "", -1, 3
+            k = max(j for j, s0 in enumerate(frame.through_lane_starts_m) if s0 <= y or j == 0)
+            lanes = [lane.rsplit("_", 1) for lane in frame.through_lane_ids[k:]]
+            rest = route[route.index(frame.target_edge_id, i):]
+            stage = ("move", lanes[0][0], int(lanes[0][1]), tuple(dict.fromkeys([e for e, _ in lanes] + rest)))
+        if stage[0] == "move":
+            self._onto_through[vehicle_id] = ("route",) + stage[1:]
+            return stage[1], stage[2], 2
+        return "", -1, 3
 
     def vehicle_ids(self) -> list[str]:
         return list(self.api.vehicle.getIDList())

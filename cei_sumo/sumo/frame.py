@@ -230,6 +230,10 @@ class MergeFrame:
     """The merge lane's ``width`` in the network file, m."""
     through_lane_width_m: float = math.nan
     """The through lane's ``width`` in the network file, m."""
+    target_edge_id: str = ""
+    """``"node"`` areas: the edge of the lane the merge lane and the through lane join into."""
+    through_lane_starts_m: tuple[float, ...] = ()
+    """``"node"`` areas: merge-frame ``y`` where each of ``through_lane_ids`` starts, m."""
     warp_y_m: tuple[float, ...] = ()
     """``"node"`` areas: merge-frame ``y`` of the lateral scale table (module docstring), m."""
     warp_scale: tuple[float, ...] = ()

@@ -102,6 +102,9 @@ def _node_area(path: Path, net: Any, merge_lane: Any, through_lane: Any, conn: A
         raise _Unusable(f"the through road ends {road_len:.1f} m after the joining lane's start, before the node "
                         f"({merge_len:.1f} m)")
     through_path = upstream + lanes
+    through_ids = _lanes_in(through_path, frame, 0.0, merge_len)
+    by_id = {lane.getID(): lane for lane in through_path}
+    starts = tuple(float(frame.to_merge(_shape(by_id[i]))[:, 1].min()) for i in through_ids)
     ramp = _backward(net, merge_lane, APPROACH_M, first=False)
     ramp_edges = set(_edges_of(ramp + path_lanes))
     perceived = _edges_of(upstream + lanes + ramp + path_lanes)
@@ -114,7 +117,7 @@ def _node_area(path: Path, net: Any, merge_lane: Any, through_lane: Any, conn: A
         kind="node", side=side, merge_lane_index=merge_lane.getIndex(), through_lane_index=through_lane.getIndex(),
         through_edge_id=through_lane.getEdge().getID(), node_id=node_id,
         merge_lane_ids=_lanes_in(path_lanes, frame, 0.0, merge_len),
-        through_lane_ids=_lanes_in(through_path, frame, 0.0, merge_len),
+        through_lane_ids=through_ids, through_lane_starts_m=starts, target_edge_id=conn.getToLane().getEdge().getID(),
         merge_lane_width_m=float(merge_lane.getWidth()), through_lane_width_m=float(through_lane.getWidth()),
         warp_y_m=tuple(float(v) for v in warp_y), warp_scale=tuple(float(v) for v in warp_k), **extra,
     )
