@@ -260,4 +260,4 @@ def test_a_vehicle_merged_before_the_node_is_on_the_through_road_for_sumo(nets, 
     assert all(r.hand_back_reason == "merged" for r in merges)
     assert any(r.role == "through" for r in cei.merge_records)
     early = {r.vehicle_id for r in merges if r.crossing_y_m < area.merge_lane_length_m - 10.0}
-    assert early and early <= {vid for vid, st in cei.bridge._onto_through.items() if st == ("done",)}
+    assert early and early <= {vid for (vid, _), st in cei.bridge._onto_through.items() if st == ("done",)}

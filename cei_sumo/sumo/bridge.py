@@ -156,9 +156,9 @@ class SumoBridge:
         self.api = None
         self._label: str | None = None
         self.controlled: dict[str, VehicleParams] = {}
-        self._onto_through: dict[str, tuple] = {}
+        self._onto_through: dict[tuple[str, str], tuple] = {}
         """Vehicles of ``"node"`` areas moved onto the through road before the node
-        (:meth:`_node_route`): ``vid -> (stage, edge, lane index, new route)``."""
+        (:meth:`_node_route`): ``(vid, merge lane id) -> (stage, edge, lane index, new route)``."""
         self._route_id: str | None = None
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -344,11 +344,12 @@ class SumoBridge:
         the joined edge on (``setRoute``). Otherwise ``("", -1, 3)``: the route is kept.
         """
         veh = self.api.vehicle
-        stage = self._onto_through.get(vehicle_id)
+        key = (vehicle_id, frame.merge_lane_id)
+        stage = self._onto_through.get(key)
         if stage is not None and stage[0] == "route":
             if veh.getRoadID(vehicle_id) == stage[1]:
                 veh.setRoute(vehicle_id, list(stage[3]))
-                self._onto_through[vehicle_id] = ("done",)
+                self._onto_through[key] = ("done",)
                 return "", -1, 3
             stage = ("move",) + stage[1:]
         if stage is None:
@@ -363,7 +364,7 @@ class SumoBridge:
             rest = route[route.index(frame.target_edge_id, i):]
             stage = ("move", lanes[0][0], int(lanes[0][1]), tuple(dict.fromkeys([e for e, _ in lanes] + rest)))
         if stage[0] == "move":
-            self._onto_through[vehicle_id] = ("route",) + stage[1:]
+            self._onto_through[key] = ("route",) + stage[1:]
             return stage[1], stage[2], 2
         return "", -1, 3
 
