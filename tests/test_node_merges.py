@@ -62,13 +62,14 @@ def test_node_merge_on_the_right(nets):
     assert a.lane_width_m == a.merge_lane_width_m == a.through_lane_width_m == pytest.approx(3.2)
     assert a.route_edges == ("in", "out") and "ramp" in a.ramp_edges
     # the road runs east (in_0's centre at a constant y): the merge lane starts where ramp_0's
-    # centre is 3 lane widths (9.6 m) from it and ends where its zipper connection reaches out_0
+    # centre is 2 lane widths (6.4 m) from it and ends where its zipper connection reaches out_0
     ramp = np.array(_lane(nets["node"], "ramp_0").getShape())
     road_y = np.array(_lane(nets["node"], "in_0").getShape())[:, 1]
     assert np.ptp(road_y) == 0.0
     gap = road_y[0] - ramp[:, 1]
     k = int(np.nonzero(gap > NODE_BAND_LANES * 3.2)[0][-1])
-    x0 = ramp[k, 0] + (gap[k] - 9.6) / (gap[k] - gap[k + 1]) * (ramp[k + 1, 0] - ramp[k, 0])
+    band = NODE_BAND_LANES * 3.2
+    x0 = ramp[k, 0] + (gap[k] - band) / (gap[k] - gap[k + 1]) * (ramp[k + 1, 0] - ramp[k, 0])
     x_end = np.array(_lane(nets["node"], ":j_0_0").getShape())[-1, 0]
     assert a.merge_lane_length_m == pytest.approx(x_end - x0, abs=0.05)
     assert found.skipped == ()
@@ -78,7 +79,7 @@ def test_node_merge_into_the_leftmost_lane(nets):
     found, a = _only(nets["node_left"])
     assert (a.kind, a.side, a.merge_lane_id, a.through_lane_id) == ("node", "left", "ramp_0", "in_2")
     assert (a.merge_lane_index, a.through_lane_index) == (0, 2)
-    assert a.lane_width_m == pytest.approx(3.2) and a.merge_lane_length_m > 100.0
+    assert a.lane_width_m == pytest.approx(3.2) and a.merge_lane_length_m > 50.0
 
 
 def test_acceleration_lane_on_the_left_of_a_lefthand_network(nets):
@@ -143,7 +144,7 @@ def test_frame_round_trip_and_headings(nets, name):
 
 @pytest.mark.parametrize("name", ["node", "node_left"])
 def test_node_frame_sees_the_joining_lane_at_lane_width(nets, name):
-    """The lateral scale: where the joining lane's centre is 1 to 3 lane widths from the through
+    """The lateral scale: where the joining lane's centre is 1 to 2 lane widths from the through
     lane's, it is at ``x = lw`` in the frame and a vehicle following it has heading pi/2; a
     vehicle the model holds at ``x = lw`` is placed on that centre line."""
     (a,) = read_merge_areas(nets[name])
@@ -153,7 +154,7 @@ def test_node_frame_sees_the_joining_lane_at_lane_width(nets, name):
     seg = np.linspace(pts[-2], pts[-1], 50)[1:-1]  # a straight segment converging on the road
     xy = a.to_merge(seg)
     real_gap = np.abs(a.to_merge(seg)[:, 0] * np.interp(xy[:, 1], a.warp_y_m, a.warp_scale))
-    band = (xy[:, 1] > 0.0) & (real_gap >= lw) & (real_gap <= NODE_BAND_LANES * lw)
+    band = (xy[:, 1] > 0.0) & (real_gap >= lw) & (real_gap <= NODE_BAND_LANES * lw - 0.1)  # the table is 2 m apart
     assert band.sum() > 10
     assert xy[band, 0] == pytest.approx(lw, abs=0.01)
     d = pts[-1] - pts[-2]

@@ -30,7 +30,7 @@ def test_onramp_sources_rebuild_to_the_same_frame(tmp_path):
         **{**read_merge_network(ONRAMP / "onramp.net.xml").__dict__, "net_file": str(out.resolve())})
 
 
-def test_a_ramp_joining_at_a_junction_is_a_node_area(tmp_path):
+def test_a_ramp_joining_steeply_at_a_junction_is_a_node_candidate_too_short(tmp_path):
     (tmp_path / "j.nod.xml").write_text(
         '<nodes><node id="a" x="-300" y="0"/><node id="r" x="-200" y="-40"/>'
         '<node id="j" x="0" y="0" radius="0"/><node id="e" x="300" y="0"/></nodes>')
@@ -38,11 +38,11 @@ def test_a_ramp_joining_at_a_junction_is_a_node_area(tmp_path):
         '<edges><edge id="main" from="a" to="j" numLanes="1"/><edge id="ramp" from="r" to="j" numLanes="1"/>'
         '<edge id="out" from="j" to="e" numLanes="1"/></edges>')
     net = build_network(tmp_path)
-    # no acceleration lane: a node merge (SPEC section 10). The ramp comes in at 11.3 degrees; its
-    # centre is within 3 lane widths (10.5 m) of main_0's over the last 35.2 m before it ends
-    # 3.47 m beside main_0 at the node
-    (area,) = read_merge_areas(net)
-    assert (area.kind, area.side, area.node_id) == ("node", "right", "j")
-    assert (area.merge_lane_ids, area.through_lane_ids) == (("ramp_0",), ("main_0",))
-    assert area.lane_width_m == pytest.approx(3.5)
-    assert area.merge_lane_length_m == pytest.approx((10.5 - 3.466) / math.tan(math.atan2(36.5, 182.5)), abs=0.3)
+    # no acceleration lane: a node merge candidate (SPEC section 10), but the ramp comes in at
+    # 11.3 degrees: its centre is within 2 lane widths (7 m) of main_0's over the last
+    # (7 - 3.466) / tan(11.3 deg) = 17.7 m only before it ends 3.47 m beside main_0 at the node
+    with pytest.raises(NetworkError, match=r"no usable merge area among 1 candidate\(s\): ramp_0 \+ main_0 -> out_0: "
+                                           r"lane ramp_0 runs within 2 lane widths of main_0 over 17\.7 m before the "
+                                           r"node; the model needs >= 30 m"):
+        read_merge_areas(net)
+    assert (7.0 - 3.466) / math.tan(math.atan2(36.5, 182.5)) == pytest.approx(17.7, abs=0.05)

@@ -16,9 +16,14 @@ from .lanes import (
     _frame, _heading, _normal_incoming, _polyline, _radius, _road, _route, _shape, _Unusable, _via_lanes,
 )
 
-NODE_BAND_LANES = 3.0
+NODE_BAND_LANES = 2.0
 """A ``"node"`` area's merge lane starts where the joining lane's centre comes within this many
-lane widths of the through lane's centre (module docstring); also the largest lateral scale."""
+lane widths of the through lane's centre (:mod:`.areas` module docstring); also the largest
+lateral scale. While the model moves a vehicle across, SUMO has it off the network where it is
+more than 2.5 m (half a lane and a vehicle width) from both lane centres: with a scale ``k`` for
+model offsets ``x`` in ``(2.5 / k, lw - 2.5 / k)``, none for ``k <= 1.56``; 3 lane widths (a
+wider window) let SUMO's drivers run into CEI mergers they could not see on an OpenStreetMap
+interchange."""
 NODE_MAX_ANGLE_DEG = 30.0
 """Two lanes joining at a node whose directions differ by more than this form an intersection,
 not a merge, deg."""
