@@ -206,7 +206,6 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBeh
         self._armed: dict[str, dict] = {}
         self._arm_areas: dict[str, list[int]] = {}
         """Edge id -> the areas whose merge lane it is (or leads onto)."""
-        self._merge_edges: dict[str, int] = {}
         self._perceived: list[frozenset[str]] = []
         self._done: set[tuple[str, int]] = set()
         self._pending_jump: dict[str, tuple] = {}
@@ -246,7 +245,6 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBeh
         for i, a in enumerate(self.areas):
             for e in a.ramp_edges:
                 self._arm_areas.setdefault(e, []).append(i)
-        self._merge_edges = {a.merge_edge_id: i for i, a in enumerate(self.areas)}
         self._perceived = [frozenset(a.perceived_edges) for a in self.areas]
         self.reader = EdgeReader(conn, [e for a in self.areas for e in a.perceived_edges])
         self._now_s = float(conn.simulation.getTime())
