@@ -388,3 +388,45 @@ def test_a_complementarity_bound_round_off_cannot_meet_ends_converged_to_tol():
     assert met.status == "Solve_Succeeded" and unmet.status == "Solved_To_Acceptable_Level" in ACCEPTED_STATUSES
     assert met.iterations < unmet.iterations <= met.iterations + 3 * CONVERGED_STALL_ITER, (met.iterations, unmet.iterations)
     assert abs(unmet.cost - met.cost) <= 1e-9 * abs(met.cost), (met.cost, unmet.cost)
+
+
+# -- one build per driver parameter set, whatever the merge area's shape (issue 36) ----------------
+
+
+def test_merge_area_shape_is_a_parameter_of_each_solve_not_of_the_build():
+    """A planner built for the default road solves another merge area's problem (lane width 3.2 m,
+    a 150 m merge lane, a 600 m road) exactly as a planner built for that area: the shape travels in
+    the parameter vector, and drivers on areas of any shape share one build."""
+    from dataclasses import replace
+
+    from cei_sumo.model.planner import TRACK_FIELDS, shape_free
+    from cei_sumo.model.planners import shared_planner
+    from cei_sumo.params import TrackParams
+
+    short = PlannerParams(horizon_s=2.0)
+    area = TrackParams(lane_width_m=3.2, merge_lane_length_m=150.0, road_length_m=600.0)
+    through = replace(THROUGH, planner=short)
+    own_track = replace(through, track=area)
+    shared = shared_planner(through)
+    assert shared_planner(replace(own_track, rho=0.7)) is shared  # no rebuild for another area or rho
+    assert shared.params.track == TrackParams()
+    # a merging driver's planner is shared across merge-lane and road lengths (its incentive keeps lw)
+    merge = replace(MERGE, planner=short)
+    assert shared_planner(replace(merge, track=replace(area, lane_width_m=3.5))) is shared_planner(merge)
+    assert shape_free(replace(merge, track=area)).track.lane_width_m == 3.2
+
+    built = Planner(own_track)
+    own = np.array([0.1, 140.0, ALONG, VD])
+    b = belief_of(observation(3.2, 150.0, 22.0, heading=ALONG + 0.03), own_track, built.t_s)
+    args = (own, b.mu_m, b.sigma_m, b.gamma, 0.6 * through.rho, np.zeros(3))
+    p = shared.parameters(*args, track=area)
+    assert np.array_equal(p, built.parameters(*args))
+    assert np.array_equal(p[-len(TRACK_FIELDS):], [3.2, 150.0])
+    states, inputs = vehicle.rollout(own, built.n_points, 0.0, 0.0, 0.0, VEH, PURSUIT)
+    w0 = built.pack(states[0], inputs[0])
+    a, c = shared.solve(p, own, w0), built.solve(p, own, w0)
+    assert a.status == c.status and a.iterations == c.iterations
+    assert np.array_equal(a.w, c.w)
+    # and the shape is really used: the default road's parameters give another plan
+    d = shared.solve(shared.parameters(*args), own, w0)
+    assert not np.array_equal(d.w, a.w)

@@ -108,7 +108,8 @@ def bench_planner(args: argparse.Namespace) -> int:
     # initialisation, the first evaluations), i.e. what any replan costs before its first step.
     pl, sol = driver.planner, driver._last_solution
     if sol is not None:
-        p0 = pl.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, 0.75 * driver.params.rho, driver.phi_hist)
+        p0 = pl.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, 0.75 * driver.params.rho, driver.phi_hist,
+                           track=driver.params.track)
         lam = (sol.lam_x, sol.lam_g)
         starts = [pl.solve(p0, own, sol.w, lam, max_iter=0).wall_s for _ in range(20)]
         print(f"solve start-up (warm start, stopped at iteration 0): median {np.median(starts) * 1e3:.1f} ms over 20")

@@ -247,7 +247,8 @@ class CEIDriver:
         pp = self.params.planner
         rho = self.params.rho
         bound = (pp.retry_fraction if self.emergency_last else pp.constraint_fraction) * rho
-        p = self.planner.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, bound, self.phi_hist)
+        p = self.planner.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, bound, self.phi_hist,
+                                    track=self.params.track)
         iterations = 0
         self.replans += 1
         if self.plan_states is None:

@@ -43,7 +43,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import casadi as ca  # noqa: E402
 import numpy as np
 
-from ..params import STEP_S, DriverParams, PlannerParams
+from ..params import STEP_S, DriverParams, PlannerParams, TrackParams
 from .mathns import CASADI
 from .risk import collision_risk, lane_crossing_risk, road_boundary_risk
 from .vehicle import rk4
@@ -171,6 +171,54 @@ class IterationCap(ca.Callback):
         return [1 if self.count > self.limit else 0]
 
 
+TRACK_FIELDS = ("lane_width_m", "merge_lane_length_m")
+"""The :class:`~cei_sumo.params.TrackParams` fields the NLP depends on, in the order they end its
+parameter vector: a merge area's shape is a parameter of each solve, not of the build (the road
+length enters no cost or risk term)."""
+
+
+def track_values(track: TrackParams) -> np.ndarray:
+    """A merge area's shape as the last entries of the NLP's parameter vector (:data:`TRACK_FIELDS`)."""
+    return np.array([float(getattr(track, name)) for name in TRACK_FIELDS])
+
+
+def shape_free(params: DriverParams) -> DriverParams:
+    """The parameters a shared planner is built from: ``rho`` and the merge area's shape normalised
+    (neither is part of the NLP's build; both are parameters of each solve, :data:`TRACK_FIELDS`).
+
+    One exception keeps a merging driver's planner per lane width: eq. (1)'s merge incentive
+    ``tanh((x - lw) / lw)`` keeps ``lw`` a build constant. With ``lw`` a parameter CasADi's
+    derivative of the division is ``(0.5 (1 - tanh^2)) / lw`` instead of the constant-folded
+    ``(0.5 / lw) (1 - tanh^2)``: the gradient differs by one rounding (2.8e-17), and a paper run
+    by 2.5e-9 m, so the paper's results would no longer be bit-identical. The risk rows and the
+    bounds take the lane width as a parameter bit-identically (same value, gradient and Hessian at
+    every point). Merge areas of one network share their lane width as a rule; the merge lane's
+    and the road's lengths never rebuild a planner."""
+    track = TrackParams(lane_width_m=params.track.lane_width_m) if params.is_merging else TrackParams()
+    return replace(params, rho=1.0, track=track)
+
+
+@dataclass(frozen=True)
+class SymbolicTrack:
+    """The merge area's shape as CasADi parameters, read by the risk formulas of :mod:`.risk` as
+    a :class:`~cei_sumo.params.TrackParams` is (the same attribute names)."""
+
+    lane_width_m: ca.SX
+    merge_lane_length_m: ca.SX
+
+    @classmethod
+    def make(cls) -> "SymbolicTrack":
+        return cls(*(ca.SX.sym(name) for name in TRACK_FIELDS))
+
+    @property
+    def lane_centres_m(self):
+        """Lateral centres of (through lane, merge lane), as :attr:`TrackParams.lane_centres_m`."""
+        return (0.0, self.lane_width_m)
+
+    def symbols(self) -> list:
+        return [getattr(self, name) for name in TRACK_FIELDS]
+
+
 _SHARED: dict = {}
 
 
@@ -181,8 +229,10 @@ class Planner:
     def shared(cls, params: DriverParams, step_s: float = STEP_S, n_others: int = 1) -> "Planner":
         """A planner of this class for these parameters, built once per process and then reused.
 
-        The NLP does not depend on ``rho`` (the bound is a parameter of each solve), so
-        drivers that differ only in their risk threshold share one build. A planner keeps no
+        The NLP does not depend on ``rho`` (the bound is a parameter of each solve) nor on the
+        merge area's shape (``track``: the lane width and the merge lane's length are parameters
+        of each solve, :data:`TRACK_FIELDS`), so drivers that differ only in their risk threshold
+        or their merge area share one build (:func:`shape_free`). A planner keeps no
         state between solves that affects results (warm starts are passed in by the
         driver), so reuse does not change any run's outcome. ``n_others``: see :meth:`__init__`.
 
@@ -190,10 +240,10 @@ class Planner:
         :func:`.planners.shared_planner`; ``Planner.shared`` itself always builds this class
         (``Planner``: IPOPT, the optimality benchmark's reference).
         """
-        key = (cls, replace(params, rho=1.0), step_s, n_others)
+        key = (cls, shape_free(params), step_s, n_others)
         planner = _SHARED.get(key)
         if planner is None:
-            planner = _SHARED[key] = cls(params, step_s, n_others)
+            planner = _SHARED[key] = cls(key[1], step_s, n_others)
         return planner
 
     def __init__(self, params: DriverParams, step_s: float = STEP_S, n_others: int = 1,
@@ -229,6 +279,7 @@ class Planner:
         # plan-point index (of states incl. the initial one) at the end of each block
         self._block_ends = np.minimum((np.arange(self.n_blocks) + 1) * self.block_steps, self.n_points)
         self.t_s = step_s * np.arange(1, self.n_points + 1)
+        self._bounds_cache: dict = {}
         t0 = time.perf_counter()
         self._build()
         self.build_s = time.perf_counter() - t0
@@ -242,6 +293,7 @@ class Planner:
         U = ca.SX.sym("U", N_INPUTS, M)  # (net acceleration m/s^2, u_s) per block
         X = ca.SX.sym("X", 4, M)  # the state at the end of each block
         x0, mu, sigma, gamma_through, gamma_merge, bound, phi_hist = self._parameter_symbols()
+        self._track_sym = SymbolicTrack.make()
 
         # Multiple shooting over blocks: inside block b the 50 Hz plan points are the
         # simulator's RK4 steps from the block's start state under the block's inputs
@@ -260,10 +312,7 @@ class Planner:
         self._p_sym = self._parameter_vector(params, extra_p)
         self._g_sym = ca.vertcat(ca.vec(g_dyn), ca.vec(g_risk.T))
         self.n_w = self._w_sym.numel()
-        lo_state, hi_state, lo_input, hi_input = self._bounds()
-        lbw = np.concatenate([np.tile(lo_input, M), np.tile(lo_state, M)])
-        ubw = np.concatenate([np.tile(hi_input, M), np.tile(hi_state, M)])
-        self._lbw, self._ubw = lbw, ubw
+        self._lbw, self._ubw = self._variable_bounds(self.params.track.lane_width_m)
         self.n_risk_rows = int(g_risk.shape[0])
         # v >= 0 is a bound on the block-end states; inside a block the acceleration is
         # constant, so the speed there lies between the speeds at the block's ends
@@ -296,11 +345,28 @@ class Planner:
                 ca.SX.sym("g_through", 1, N), ca.SX.sym("g_merge", 1, N), ca.SX.sym("bound"),
                 ca.SX.sym("phi_hist", 3))
 
-    @staticmethod
-    def _parameter_vector(params, extra_p) -> ca.SX:
-        """The parameter vector of :meth:`_parameter_symbols` and the extra slots' parameters."""
+    def _parameter_vector(self, params, extra_p) -> ca.SX:
+        """The parameter vector of :meth:`_parameter_symbols`, the extra slots' parameters and,
+        last, the merge area's shape (:data:`TRACK_FIELDS`)."""
         x0, mu, sigma, gamma_through, gamma_merge, bound, phi_hist = params
-        return ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p)
+        return ca.vertcat(x0, mu.T, sigma.T, gamma_through.T, gamma_merge.T, bound, phi_hist, *extra_p,
+                          *self._track_sym.symbols())
+
+    def _variable_bounds(self, lane_width_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds ``(lbw, ubw)`` of the decision vector for a lane width (:meth:`_bounds`)."""
+        M = self.n_blocks
+        lo_state, hi_state, lo_input, hi_input = self._bounds(lane_width_m)
+        return (np.concatenate([np.tile(lo_input, M), np.tile(lo_state, M)]),
+                np.concatenate([np.tile(hi_input, M), np.tile(hi_state, M)]))
+
+    def bounds_of(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The decision vector's bounds ``(lbw, ubw)`` for the merge area whose shape the parameter
+        vector ``p`` carries (its lane width: the lateral bounds of :meth:`_bounds`); cached."""
+        lw = float(p[-len(TRACK_FIELDS)])
+        cached = self._bounds_cache.get(lw)
+        if cached is None:
+            cached = self._bounds_cache[lw] = self._variable_bounds(lw)
+        return cached
 
     def _risk_rows(self, xp_, yp_, th_, mu, sigma, gamma_through, gamma_merge, bound):
         """The risk constraints ``r - bound <= 0`` at the plan points ``(1, N)``: rows
@@ -311,7 +377,7 @@ class Planner:
         takes the max over lanes (eq. 8); sum >= max, so a plan the optimiser accepts is
         never judged riskier by the evaluator, and the NLP has 3N instead of 4N risk rows
         (in practice one lane's term is ~0 at every point: f_lat of the other lane)."""
-        track = self.params.track
+        track = self._track_sym
         r_col = self._collision_row(xp_, yp_, mu, sigma, gamma_through, gamma_merge)
         r_bound = road_boundary_risk(xp_, yp_, track, CASADI)
         r_cross = lane_crossing_risk(xp_, th_, track, CASADI)
@@ -322,7 +388,7 @@ class Planner:
             g_risk = ca.vertcat(g_risk, g_extra)
         return g_risk, extra_p
 
-    def _bounds(self):
+    def _bounds(self, lane_width_m: float | None = None):
         """Bounds ``(lo_state, hi_state, lo_input, hi_input)`` of a plan point's state
         ``(x, y, theta, v)`` and of an input block ``(a, u_s)``.
 
@@ -332,9 +398,10 @@ class Planner:
         direction, 0 <= v <= 2 v_d. A through-lane driver keeps its centre in the through lane:
         in the paper its vehicle "did not attempt to drive into the merge lane", but with the
         merge lane's low boundary risk the optimiser otherwise used it to dodge a slower merged
-        vehicle."""
+        vehicle. ``lane_width_m``: the merge area's (default: ``params.track``'s)."""
         p, veh = self.params, self.params.vehicle
-        lw, hb = p.track.lane_width_m, STATE_HEADING_BOUND_RAD
+        lw = p.track.lane_width_m if lane_width_m is None else lane_width_m
+        hb = STATE_HEADING_BOUND_RAD
         x_max = 2.5 * lw if p.is_merging else lw / 2
         return ([-1.5 * lw, -np.inf, np.pi / 2 - hb, 0.0], [x_max, np.inf, np.pi / 2 + hb, 2.0 * p.desired_speed_mps],
                 [-veh.max_decel_mps2, -1.0], [veh.max_accel_mps2, 1.0])
@@ -349,7 +416,7 @@ class Planner:
         p, w, dt = self.params, self.params.planner.weights, self.step_s
         cost = dt * ca.sum2(w.speed * (v - p.desired_speed_mps) ** 2 + w.heading * (th_ - p.desired_heading_rad) ** 2)
         if p.is_merging:
-            lw = p.track.lane_width_m
+            lw = p.track.lane_width_m  # a build constant: see shape_free
             cost += dt * w.merge_incentive * ca.sum2(0.5 + 0.5 * ca.tanh((xp_ - lw) / lw))
         cost += h * w.steer_jerk * ca.sum2(jerk**2)
         return cost + h * w.accel * ca.sum2(accel**2) if w.accel else cost  # the term is not built at 0
@@ -402,7 +469,7 @@ class Planner:
     def _collision_row(self, xp_, yp_, mu, sigma, gamma_through, gamma_merge):
         """Eq. (8) of one other vehicle per plan point, *summed* over its two lanes (see the
         collision constraint in :meth:`_build`)."""
-        veh, track = self.params.vehicle, self.params.track
+        veh, track = self.params.vehicle, self._track_sym
         lanes = track.lane_centres_m
         r_t = collision_risk(xp_, yp_, mu, sigma, gamma_through, lanes[0], veh, track, CASADI)
         r_m = collision_risk(xp_, yp_, mu, sigma, gamma_merge, lanes[1], veh, track, CASADI)
@@ -426,17 +493,19 @@ class Planner:
         per_step = blocks[np.minimum(np.arange(N) // self.block_steps, M - 1)]
         return states, pedals(per_step[:, 0], per_step[:, 1], self.params.vehicle)
 
-    def parameters(self, x0, mu, sigma, gamma, bound, phi_hist) -> np.ndarray:
-        """The NLP's parameter vector.
+    def parameters(self, x0, mu, sigma, gamma, bound, phi_hist, track: TrackParams | None = None) -> np.ndarray:
+        """The NLP's parameter vector; ``track``: the merge area's shape (default ``params.track``;
+        a shared planner's is the default track, so drivers pass their own).
 
         One other vehicle: ``mu``, ``sigma`` of shape ``(N,)``, ``gamma`` ``(N, 2)``. With
         ``n_others = K > 1``: ``mu``, ``sigma`` ``(K, N)`` and ``gamma`` ``(K, N, 2)``, one row
         per slot (an inactive slot has ``gamma = 0``); a single other is also accepted there
         and fills slot 0, the other slots inactive.
         """
+        shape = track_values(self.params.track if track is None else track)
         if self.n_others > 1 or np.ndim(mu) == 2:
-            return self._slot_parameters(x0, mu, sigma, gamma, bound, phi_hist)
-        return np.concatenate([x0, mu, sigma, gamma[:, 0], gamma[:, 1], [bound], phi_hist])
+            return np.concatenate([self._slot_parameters(x0, mu, sigma, gamma, bound, phi_hist), shape])
+        return np.concatenate([x0, mu, sigma, gamma[:, 0], gamma[:, 1], [bound], phi_hist, shape])
 
     def _slot_parameters(self, x0, mu, sigma, gamma, bound, phi_hist) -> np.ndarray:
         K, N = self.n_others, self.n_points
@@ -493,7 +562,8 @@ class Planner:
         """
         self._cap.limit = max_iter if max_iter is not None else self.params.planner.max_iter
         self._cap.count = 0
-        args = dict(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+        lbw, ubw = self.bounds_of(p)
+        args = dict(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
         solver = self._cold
         if lam is None and self.params.planner.warm_start_primal:
             lam = (np.zeros(self.n_w), np.zeros(self._lbg.size))

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..params import IPOPT_NLP, SOLVER_DEFAULTS
 from .mathns import CASADI
-from .planner import ACCEPTED_STATUSES, Planner, PlanSolution, net_accel_mps2, pedals
+from .planner import ACCEPTED_STATUSES, Planner, PlanSolution, SymbolicTrack, net_accel_mps2, pedals
 from .vehicle import rk4
 
 FATROP_FLAGS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Search_Direction_Becomes_Too_Small",
@@ -66,6 +66,7 @@ class StagePlanner(Planner):
         Z = ca.SX.sym("Z", N_STATE, N + 1)
         U = ca.SX.sym("U", N_CONTROL, N)
         params = self._parameter_symbols()
+        self._track_sym = SymbolicTrack.make()
 
         start = Z[:, :N]
         nxt = rk4(tuple(start[i, :] for i in range(4)),
@@ -79,17 +80,11 @@ class StagePlanner(Planner):
 
         nr = int(g_risk.shape[0])
         self.n_risk_rows = nr
-        lo_state, hi_state, lo_u, hi_u = self._bounds()
-        lo_z, hi_z = lo_state + [-1.0] * 3, hi_state + [1.0] * 3  # the steering history in [-1, 1]
-        w_parts, g_parts, lbw, ubw, lbg, equality = [], [], [], [], [], []
+        w_parts, g_parts, lbg, equality = [], [], [], []
         for k in range(N + 1):
             w_parts.append(Z[:, k])
-            lbw += lo_z
-            ubw += hi_z
             if k < N:
                 w_parts.append(U[:, k])
-                lbw += lo_u
-                ubw += hi_u
                 g_parts.append(g_dyn[:, k])
                 lbg += [0.0] * N_STATE
                 equality += [True] * N_STATE
@@ -101,7 +96,7 @@ class StagePlanner(Planner):
         self._p_sym = self._parameter_vector(params, extra_p)
         self._g_sym = ca.vertcat(*g_parts)
         self.n_w = self._w_sym.numel()
-        self._lbw, self._ubw = np.array(lbw), np.array(ubw)
+        self._lbw, self._ubw = self._variable_bounds(self.params.track.lane_width_m)
         self._lbg, self._ubg = np.array(lbg), np.zeros(len(lbg))
         self._equality = equality
         self._nlp = {"x": self._w_sym, "p": self._p_sym, "f": cost, "g": self._g_sym}
@@ -111,6 +106,19 @@ class StagePlanner(Planner):
         self._z_idx = np.array([k * stride + np.arange(N_STATE) for k in range(N + 1)])
         self._u_idx = np.array([k * stride + N_STATE + np.arange(N_CONTROL) for k in range(N)])
         self._solver_for(self.params.planner.max_iter)  # build once now, as the IPOPT planner does
+
+    def _variable_bounds(self, lane_width_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds ``(lbw, ubw)`` of the stage-form decision vector for a lane width (:meth:`_bounds`)."""
+        lo_state, hi_state, lo_u, hi_u = self._bounds(lane_width_m)
+        lo_z, hi_z = lo_state + [-1.0] * 3, hi_state + [1.0] * 3  # the steering history in [-1, 1]
+        lbw, ubw = [], []
+        for k in range(self.n_points + 1):
+            lbw += lo_z
+            ubw += hi_z
+            if k < self.n_points:
+                lbw += lo_u
+                ubw += hi_u
+        return np.array(lbw), np.array(ubw)
 
     def _solver_for(self, cap: int) -> ca.Function:
         solver = self._solvers.get(cap)
@@ -162,7 +170,7 @@ class StagePlanner(Planner):
         ``max_iter`` iterations (default ``planner.max_iter``)."""
         hist = self._steer_history(p)
         w0 = np.array(w0, dtype=float)
-        lbw, ubw = self._lbw.copy(), self._ubw.copy()
+        lbw, ubw = (b.copy() for b in self.bounds_of(p))
         first = np.r_[x0, hist]
         lbw[self._z_idx[0]] = ubw[self._z_idx[0]] = w0[self._z_idx[0]] = first
         # the history entries of stages 1 and 2 that reach back before the plan
