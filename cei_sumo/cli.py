@@ -153,6 +153,28 @@ def _net_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cache_build(args: argparse.Namespace) -> int:
+    """``cei-sumo cache build``: build the compiled planners of a scenario's drivers ahead (both roles)."""
+    import time
+
+    from .model import compiled
+    from .model.planners import shared_planner
+    from .params import DriverParams, override, thaw
+    from .runs.scenario import load_scenario
+
+    config = load_scenario(args.scenario).runs[0].config
+    for role in ("merge", "through"):
+        params = override(DriverParams(is_merging=role == "merge"), thaw(getattr(config, f"{role}_params")),
+                          where=f"{role}_params")
+        for k in args.others:
+            t0 = time.perf_counter()
+            planner = shared_planner(params, config.step_s, n_others=k)
+            print(f"{role} driver, {k} other{'s' * (k > 1)}: {type(planner).__name__} "
+                  f"(planner.method {params.planner.method}) ready in {time.perf_counter() - t0:.1f} s")
+    print(f"cache: {compiled.cache_dir()}")
+    return 0
+
+
 def _traffic(args: argparse.Namespace) -> int:
     from .resources import scenario_path
     from .runs.traffic import describe, load_traffic, run_sumocfg, run_traffic
@@ -267,6 +289,15 @@ def build_parser() -> argparse.ArgumentParser:
     nb.add_argument("source", nargs="?", default=None, help="folder with *.nod.xml/*.edg.xml (default networks/merge)")
     nb.add_argument("-o", "--output", default=None, help="output .net.xml (default: beside the sources)")
     nb.set_defaults(func=_net_build)
+
+    ca_ = sub.add_parser("cache", help="the compiled planners' cache on disk")
+    ca_sub = ca_.add_subparsers(dest="cache_command", required=True)
+    cb = ca_sub.add_parser("build", help="build the compiled planners of a scenario's drivers ahead (for batches and CI)")
+    cb.add_argument("--scenario", default="paper-coarse",
+                    help="scenario name or file whose drivers' planners are built (default paper-coarse)")
+    cb.add_argument("--others", type=int, nargs="+", default=[1], metavar="K",
+                    help="other-vehicle slots of the planners built (default 1: the pair runs; traffic runs use more)")
+    cb.set_defaults(func=_cache_build)
 
     b = sub.add_parser("batch", help="run a scenario file's experiment")
     b.add_argument("scenario", help="scenario TOML file, or a packaged scenario's name (paper, smoke ...)")

@@ -42,6 +42,7 @@ LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
                       "retry_fraction": FRACTION, "max_iter": (1, math.inf, False),
                       "first_max_iter": (1, math.inf, False), "retry_max_iter": (1, math.inf, False),
                       "tol": POSITIVE, "complementarity_tol": POSITIVE, "objective_scale": POSITIVE, "mu_init": POSITIVE, "unconverged_plan_s": POSITIVE,
+                      "coarse_step_s": POSITIVE, "screen_max_iter": NON_NEGATIVE,
                       "retry_delay_s": NON_NEGATIVE},
     "DriverParams": {"rho": FRACTION, "desired_speed_mps": POSITIVE},
 }
@@ -367,6 +368,28 @@ class PlannerParams(_Checked):
     stage form for fatrop's structure-exploiting interior point; one input per step only).
     The iteration caps, the tolerance and the unconverged fallback that are not set are the
     solver's (:data:`SOLVER_DEFAULTS`), also when a scenario changes the solver."""
+
+    method: Literal["full", "coarse"] = "full"
+    """The planner's numerical method (``solver = "ipopt"`` only). ``full``: the NLP of SPEC
+    section 6 with every state and risk row at the 50 Hz plan points (:class:`.model.planner.Planner`,
+    the reference). ``coarse``: :class:`.model.coarse_planner.CoarsePlanner`, the same eq. (1) over
+    the same 350 points, but states, accelerations and risk rows every ``coarse_step_s`` with the
+    simulator's own 50 Hz steps between them, the steering a cubic B-spline, IPOPT without its
+    gradient-based scaling and its functions compiled (:mod:`.model.compiled`); every plan still
+    passes the driver's 50 Hz evaluator or is not taken."""
+    coarse_step_s: float = 0.1
+    """``method = "coarse"``: the optimisation grid (states, acceleration blocks, risk rows and the
+    steering spline's knots), s; a multiple of the step that divides the horizon."""
+    screen_max_iter: int = 0
+    """``method = "coarse"``: on a replan that solves several tactical guesses, solve each only this
+    many iterations first and converge the most promising one alone (the lowest cost among the
+    screened plans the evaluator accepts; 0: off, every guess converged)."""
+    full_rate_fallback: bool = True
+    """``method = "coarse"``: when no coarse plan is acceptable, re-plan on the full-rate NLP
+    (``method = "full"``) before the emergency plan."""
+    compiled: bool = True
+    """``method = "coarse"``: evaluate the NLP's functions from C code compiled once and cached on
+    disk (:mod:`.model.compiled`); without a C compiler, a warning and CasADi's own VM."""
 
     def __post_init__(self):
         for name, value in SOLVER_DEFAULTS.get(self.solver, SOLVER_DEFAULTS["ipopt"]).items():

@@ -56,6 +56,10 @@ def bench_planner(args: argparse.Namespace) -> int:
     from ..runs.simulation import RunConfig, run
 
     roles = production_params(args.solver)
+    if args.method:
+        for params in roles.values():  # the same drivers with another numerical method
+            params["planner"] = dict(params.get("planner", {}), method=args.method,
+                                     **({"screen_max_iter": args.screen} if args.screen is not None else {}))
     merge_planner = override(DriverParams(is_merging=True), roles["merge"])
     for line in describe(roles):
         print(line)
@@ -168,6 +172,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="the drivers' planner (default: paper, the drivers of scenarios/paper.toml; ipopt: the "
                         "default planner, early-stopped; fatrop: fatrop with its defaults); the step timings "
                         "below use the default planner")
+    p.add_argument("--method", choices=["full", "coarse"], default=None,
+                   help="the drivers' planner.method (default: the drivers' own; full: the full-rate NLP, the "
+                        "reference; coarse: the fast planner, cei_sumo/model/coarse_planner.py)")
+    p.add_argument("--screen", type=int, default=None, metavar="N",
+                   help="with --method coarse: planner.screen_max_iter (iterations per tactical guess before "
+                        "only the most promising is converged; 0: off; default: the drivers' own)")
     p.set_defaults(func=bench_planner)
     o = sub.add_parser("optimality", help="plans against a converged reference (cost gap, acceptance, speed-up)")
     o.add_argument("--seeds", type=int, default=3,

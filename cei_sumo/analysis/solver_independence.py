@@ -3,7 +3,8 @@
 The paper scenario's runs (``scenarios/paper.toml``, its seeds and risk thresholds) of the nine
 conditions, the first ``--seeds`` repetitions of each, are run twice: with the scenario's own
 drivers (production) and with the same drivers whose planner is the optimality benchmark's
-reference (:data:`cei_sumo.analysis.optimality.REFERENCE_IPOPT`: IPOPT converged to ``tol`` 1e-10 or the
+reference (:data:`cei_sumo.analysis.optimality.REFERENCE_IPOPT`: the full-rate NLP, ``planner.method``
+``full``, whatever method the production drivers use; IPOPT converged to ``tol`` 1e-10 or the
 scenario's tolerance when that is tighter, complementarity products below 1e-13 or the scenario's
 bound when that is tighter, no acceptable-level stop, IPOPT's own gradient-based
 scaling and monotone barrier update, eq. 1 unscaled, no unconverged fallback; the caps, the
@@ -44,7 +45,7 @@ def reference_planner(planner: dict) -> dict:
     production = override(DriverParams(), {"planner": planner}).planner  # unset: the solver's default
     return dict(planner, **IPOPT_NLP, tol=reference_tol(production.tol),
                 complementarity_tol=reference_complementarity_tol(production.complementarity_tol),
-                unconverged_fallback=False)
+                unconverged_fallback=False, method="full")
 
 
 def same_outcome(a: dict, b: dict) -> bool:

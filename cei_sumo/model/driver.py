@@ -185,7 +185,8 @@ class CEIDriver:
         planner = self.planner
         if self.plan_states is not None:
             lam = None
-            if self._last_solution is not None and self._steps_since_solve < planner.n_points:
+            if (self._last_solution is not None and self._steps_since_solve < planner.n_points
+                    and self._last_solution.w.size == planner.n_w):  # not a plan of another planner's layout
                 lam = planner.shift_multipliers(self._last_solution, self._steps_since_solve)
             yield planner.pack(self.plan_states, self.plan_inputs), lam, "continued"
             if not self.params.planner.multi_start or self.emergency_last:
@@ -262,29 +263,28 @@ class CEIDriver:
                       "belief": belief, "guesses": [(label, w0, lam) for w0, lam, label in guesses],
                       # the same guesses as plans (states, inputs): for a solver with another layout
                       "guess_plans": [self.planner.unpack(w0, own) for w0, _, _ in guesses]}
-        tried = []
-        for w0, lam, label in guesses:
-            sol = self.planner.solve(p, own, w0, lam, max_iter=cap)
-            self.solves += 1
-            self.solve_times_s.append(sol.wall_s)
-            self._row["solver_wall_s"] += sol.wall_s
-            self._row["solver_eval_wall_s"] += sol.eval_wall_s
-            self._row["solver_solves"] += 1
-            iterations += sol.iterations
-            verdict = self.judge(sol, own, belief, rho)
-            if not verdict[0]:
-                self.solver_failures += 1
-            tried.append((label, sol, verdict))
-            if self.stop_after(label, verdict, reason):
-                break
+        tried, iterations = self._try_guesses(p, own, belief, guesses, cap, reason)
         best = self.pick(tried)
+        full_rate = False
+        if best is None and pp.method != "full" and pp.full_rate_fallback:
+            # planner.full_rate_fallback: no coarse plan is acceptable; the same guesses on the full-rate NLP
+            coarse = self.planner
+            self.planner = coarse.full_rate()
+            try:
+                more, n = self._try_guesses(p, own, belief, self._guesses(own, belief), cap, reason)
+            finally:
+                self.planner = coarse
+            tried += more
+            iterations += n
+            best = self.pick(more)
+            full_rate = True
         if self.replan_log is not None:
             record.update(accepted=best is not None, label=best[0] if best else "",
                           cost=best[1].cost if best else float("nan"))
             self.replan_log.append(record)
         if best is None:
             self._emergency(own, belief)
-            return sol.status, iterations  # the last solve's status
+            return tried[-1][1].status, iterations  # the last solve's status
         label, sol, states, converged = best
         self.plan_states, self.plan_inputs = states, sol.inputs
         self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])
@@ -294,8 +294,49 @@ class CEIDriver:
         hold_s = pp.horizon_s if converged else pp.unconverged_plan_s
         self._plan_life_steps = min(self.n_points, max(1, int(round(hold_s / self.step_s))))
         self.emergency_last = False
-        self._row["plan_guess"] = label
+        self._row["plan_guess"] = f"{label} (full rate)" if full_rate else label
         return sol.status, iterations
+
+    def _solve_one(self, p, own, w0, lam, cap, belief, rho):
+        """One solve from a guess and its verdict (:meth:`judge`), counted in the trace row."""
+        sol = self.planner.solve(p, own, w0, lam, max_iter=cap)
+        self.solves += 1
+        self.solve_times_s.append(sol.wall_s)
+        self._row["solver_wall_s"] += sol.wall_s
+        self._row["solver_eval_wall_s"] += sol.eval_wall_s
+        self._row["solver_solves"] += 1
+        verdict = self.judge(sol, own, belief, rho)
+        if not verdict[0]:
+            self.solver_failures += 1
+        return sol, verdict
+
+    def _try_guesses(self, p, own, belief, guesses, cap, reason):
+        """Solve the guesses in order until :meth:`stop_after`; ``([(label, solution, verdict)], iterations)``.
+
+        With ``planner.screen_max_iter`` (the coarse planner), the tactical guesses are first solved
+        that many iterations each, and only the most promising (the lowest cost among the screened
+        plans the evaluator accepts, else the lowest cost) is then converged, warm-started from its
+        screened iterate."""
+        rho, pp = self.params.rho, self.params.planner
+        tried, iterations, screened = [], 0, []
+        screen = pp.screen_max_iter if getattr(self.planner, "screens", False) else 0
+        for w0, lam, label in guesses:
+            if screen and label != "continued" and cap > screen:
+                sol, verdict = self._solve_one(p, own, w0, lam, screen, belief, rho)
+                iterations += sol.iterations
+                (tried if verdict[0] else screened).append((label, sol, verdict))
+                continue
+            sol, verdict = self._solve_one(p, own, w0, lam, cap, belief, rho)
+            iterations += sol.iterations
+            tried.append((label, sol, verdict))
+            if self.stop_after(label, verdict, reason):
+                return tried, iterations
+        if screened:
+            label, first, _ = min(screened, key=lambda t: (not t[2][1], t[1].cost))
+            sol, verdict = self._solve_one(p, own, first.w, (first.lam_x, first.lam_g), cap - screen, belief, rho)
+            iterations += sol.iterations
+            tried.append((label, sol, verdict))
+        return tried, iterations
 
     def _nearest_lane_centre(self, x_m: float) -> float:
         """The lane centre the continued plan's tail holds: the one nearest the plan's end.
