@@ -125,10 +125,10 @@ class CoarsePlanner(Planner):
         name = f"cei_coarse_{role}_k{self.n_others}_n{N}_g{G}"
         build = dict(compiled=pp.compiled, describe=f"coarse {role}-driver ({self.n_others} other{'s' * (self.n_others > 1)})",
                      expected_s=90.0)
-        self._cold = compiled.nlpsol(name, nlp, opts, **build)
         warm_ipopt = dict(common, warm_start_init_point="yes", mu_init=1e-4, warm_start_bound_push=1e-6,
                           warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6)
-        self._warm = compiled.nlpsol(name, nlp, dict(opts, ipopt=warm_ipopt), **build)
+        solvers = compiled.nlpsols(name, nlp, {"cold": opts, "warm": dict(opts, ipopt=warm_ipopt)}, **build)
+        self._cold, self._warm = solvers["cold"], solvers["warm"]
         self._full: Planner | None = None
 
     def _extra_collision_rows(self, xp_, yp_, bound):

@@ -115,12 +115,14 @@ def _warn_once(message: str) -> None:
         warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
-def nlpsol(name: str, nlp: dict, opts: dict, compiled: bool = True, describe: str = "",
-           expected_s: float = 60.0) -> ca.Function:
-    """An IPOPT ``nlpsol`` of ``nlp`` with ``opts``; with ``compiled``, its functions from the cached
-    library (:func:`library`), else (or without a compiler) CasADi's VM."""
-    solver = ca.nlpsol(name, "ipopt", nlp, opts)
-    if not compiled:
-        return solver
-    lib = library(name, solver, describe, expected_s)
-    return solver if lib is None else ca.nlpsol(name, "ipopt", str(lib), opts)
+def nlpsols(name: str, nlp: dict, variants: dict[str, dict], compiled: bool = True, describe: str = "",
+            expected_s: float = 60.0) -> dict[str, ca.Function]:
+    """IPOPT ``nlpsol``s of one ``nlp``, one per ``{key: options}``; with ``compiled``, all on the
+    functions of one cached library (:func:`library`; the options do not enter the generated code),
+    else (or without a compiler) in CasADi's VM."""
+    first = next(iter(variants.values()))
+    solver = ca.nlpsol(name, "ipopt", nlp, first)
+    lib = library(name, solver, describe, expected_s) if compiled else None
+    if lib is None:
+        return {key: solver if opts is first else ca.nlpsol(name, "ipopt", nlp, opts) for key, opts in variants.items()}
+    return {key: ca.nlpsol(name, "ipopt", str(lib), opts) for key, opts in variants.items()}
