@@ -387,6 +387,10 @@ class PlannerParams(_Checked):
     full_rate_fallback: bool = True
     """``method = "coarse"``: when no coarse plan is acceptable, re-plan on the full-rate NLP
     (``method = "full"``) before the emergency plan."""
+    full_rate_polish: bool = True
+    """``method = "coarse"`` with ``full_rate_fallback``: first re-solve the cheapest converged coarse plan
+    that the 50 Hz evaluator rejected (porosity: its risk rose above ``rho`` between grid points) on the
+    full-rate NLP, from its own 50 Hz roll-out, and re-plan from the guesses only if that gives no plan."""
     compiled: bool = True
     """``method = "coarse"``: evaluate the NLP's functions from C code compiled once and cached on
     disk (:mod:`.model.compiled`); without a C compiler, a warning and CasADi's own VM."""

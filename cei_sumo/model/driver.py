@@ -271,7 +271,7 @@ class CEIDriver:
             coarse = self.planner
             self.planner = coarse.full_rate()
             try:
-                more, n = self._try_guesses(p, own, belief, self._guesses(own, belief), cap, reason)
+                more, n = self._full_rate_guesses(p, own, belief, tried, cap, reason)
             finally:
                 self.planner = coarse
             tried += more
@@ -296,6 +296,25 @@ class CEIDriver:
         self.emergency_last = False
         self._row["plan_guess"] = f"{label} (full rate)" if full_rate else label
         return sol.status, iterations
+
+    def _full_rate_guesses(self, p, own, belief, tried, cap, reason):
+        """``planner.full_rate_fallback`` on ``self.planner`` (the full-rate planner): with
+        ``planner.full_rate_polish``, first the cheapest converged coarse plan the evaluator rejected
+        (its executed 50 Hz roll-out as the guess: the full-rate optimum nearby); then, if that gives
+        no plan, the driver's guesses as :meth:`_try_guesses` solves them."""
+        more, iterations = [], 0
+        rejected = [(sol.cost, label, states, sol) for label, sol, (converged, acceptable, states) in tried
+                    if converged and not acceptable and states is not None]
+        if self.params.planner.full_rate_polish and rejected:
+            _, label, states, sol = min(rejected, key=lambda t: t[0])
+            w0 = self.planner.pack(states, sol.inputs)
+            polished, verdict = self._solve_one(p, own, w0, None, cap, belief, self.params.rho)
+            iterations += polished.iterations
+            more.append((label, polished, verdict))
+            if verdict[0] and verdict[1]:
+                return more, iterations
+        rest, n = self._try_guesses(p, own, belief, self._guesses(own, belief), cap, reason)
+        return more + rest, iterations + n
 
     def _solve_one(self, p, own, w0, lam, cap, belief, rho):
         """One solve from a guess and its verdict (:meth:`judge`), counted in the trace row."""
