@@ -162,3 +162,18 @@ def test_override_names_the_method_field():
     with pytest.raises(ValueError, match="method"):
         override(DriverParams(), {"planner": {"method": "fast"}})
     assert PlannerParams().method == "full"
+
+
+def test_cache_build_command_builds_a_scenarios_planners_and_rejects_a_missing_scenario(tmp_path):
+    import subprocess
+    import sys
+
+    env = dict(__import__("os").environ, **{compiled.CACHE_ENV: str(tmp_path)})
+    out = subprocess.run([sys.executable, "-m", "cei_sumo.cli", "cache", "build", "--scenario", "smoke"],
+                         capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "merge driver, 1 other: Planner (planner.method full) ready" in out.stdout
+    assert f"cache: {tmp_path}" in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "cei_sumo.cli", "cache", "build", "--scenario", str(tmp_path / "no.toml")],
+                         capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "no.toml" in bad.stderr

@@ -124,7 +124,7 @@ class CoarsePlanner(Planner):
         role = "merging" if self.params.is_merging else "through"
         name = f"cei_coarse_{role}_k{self.n_others}_n{N}_g{G}"
         build = dict(compiled=pp.compiled, describe=f"coarse {role}-driver ({self.n_others} other{'s' * (self.n_others > 1)})",
-                     expected_s=90.0)
+                     expected_s=240.0)
         warm_ipopt = dict(common, warm_start_init_point="yes", mu_init=1e-4, warm_start_bound_push=1e-6,
                           warm_start_mult_bound_push=1e-6, warm_start_slack_bound_push=1e-6)
         solvers = compiled.nlpsols(name, nlp, {"cold": opts, "warm": dict(opts, ipopt=warm_ipopt)}, **build)

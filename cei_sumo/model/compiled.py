@@ -95,7 +95,7 @@ def library(name: str, solver: ca.Function, describe: str = "", expected_s: floa
             return target
         target.parent.mkdir(parents=True, exist_ok=True)
         print(f"cei-sumo: compiling the {describe or name} NLP ({len(code) / 1e6:.1f} MB of C) into {target} "
-              f"once; this takes about {expected_s:.0f} s (cei-sumo cache build does it ahead)", file=sys.stderr, flush=True)
+              f"once; this takes about {expected_s / 60:.0f} min on one core (cei-sumo cache build does it ahead)", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         partial = target.with_suffix(f".{os.getpid()}.tmp")
         try:
