@@ -43,6 +43,7 @@ LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
                       "first_max_iter": (1, math.inf, False), "retry_max_iter": (1, math.inf, False),
                       "tol": POSITIVE, "complementarity_tol": POSITIVE, "objective_scale": POSITIVE, "mu_init": POSITIVE, "unconverged_plan_s": POSITIVE,
                       "coarse_step_s": POSITIVE, "screen_max_iter": NON_NEGATIVE,
+                      "coarse_accept_margin": (0.0, 1.0, False),
                       "retry_delay_s": NON_NEGATIVE},
     "DriverParams": {"rho": FRACTION, "desired_speed_mps": POSITIVE},
 }
@@ -391,6 +392,12 @@ class PlannerParams(_Checked):
     """``method = "coarse"`` with ``full_rate_fallback``: first re-solve the cheapest converged coarse plan
     that the 50 Hz evaluator rejected (porosity: its risk rose above ``rho`` between grid points) on the
     full-rate NLP, from its own 50 Hz roll-out, and re-plan from the guesses only if that gives no plan."""
+    coarse_accept_margin: float = 1.0
+    """``method = "coarse"``: a coarse plan is taken only when its risk at every 50 Hz point is at most
+    ``bound + coarse_accept_margin (rho - bound)`` (``bound``: the NLP's, e.g. ``constraint_fraction rho``);
+    1: the evaluator's ``rho``, as for every plan. Below 1 a coarse plan that rides close to ``rho``
+    between its grid points (porosity) goes to the full-rate fallback instead: such plans were
+    replaced for risk every few steps (57 risk replans in one run)."""
     compiled: bool = True
     """``method = "coarse"``: evaluate the NLP's functions from C code compiled once and cached on
     disk (:mod:`.model.compiled`); without a C compiler, a warning and CasADi's own VM."""

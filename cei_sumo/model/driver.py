@@ -263,7 +263,10 @@ class CEIDriver:
                       "belief": belief, "guesses": [(label, w0, lam) for w0, lam, label in guesses],
                       # the same guesses as plans (states, inputs): for a solver with another layout
                       "guess_plans": [self.planner.unpack(w0, own) for w0, _, _ in guesses]}
-        tried, iterations = self._try_guesses(p, own, belief, guesses, cap, reason)
+        # planner.coarse_accept_margin: a coarse plan (risk rows at grid points only) is taken only with
+        # this share of the margin from the NLP's bound to rho left at every 50 Hz point
+        limit = bound + pp.coarse_accept_margin * (rho - bound) if getattr(self.planner, "screens", False) else rho
+        tried, iterations = self._try_guesses(p, own, belief, guesses, cap, reason, limit)
         best = self.pick(tried)
         full_rate = False
         if best is None and pp.method != "full" and pp.full_rate_fallback:
@@ -329,14 +332,14 @@ class CEIDriver:
             self.solver_failures += 1
         return sol, verdict
 
-    def _try_guesses(self, p, own, belief, guesses, cap, reason):
+    def _try_guesses(self, p, own, belief, guesses, cap, reason, limit=None):
         """Solve the guesses in order until :meth:`stop_after`; ``([(label, solution, verdict)], iterations)``.
 
         With ``planner.screen_max_iter`` (the coarse planner), the tactical guesses are first solved
         that many iterations each, and only the most promising (the lowest cost among the screened
         plans the evaluator accepts, else the lowest cost) is then converged, warm-started from its
         screened iterate."""
-        rho, pp = self.params.rho, self.params.planner
+        rho, pp = (self.params.rho if limit is None else limit), self.params.planner
         tried, iterations, screened = [], 0, []
         screen = pp.screen_max_iter if getattr(self.planner, "screens", False) else 0
         for w0, lam, label in guesses:
