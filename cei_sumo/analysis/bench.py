@@ -55,7 +55,7 @@ def bench_planner(args: argparse.Namespace) -> int:
     from ..params import DriverParams, override
     from ..runs.simulation import RunConfig, run
 
-    roles = production_params(args.solver)
+    roles = production_params(args.solver, args.scenario)
     if args.method:
         for params in roles.values():  # the same drivers with another numerical method
             params["planner"] = dict(params.get("planner", {}), method=args.method,
@@ -172,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="the drivers' planner (default: paper, the drivers of scenarios/paper.toml; ipopt: the "
                         "default planner, early-stopped; fatrop: fatrop with its defaults); the step timings "
                         "below use the default planner")
+    p.add_argument("--scenario", default="paper",
+                   help="with --solver paper: the scenario whose drivers are benchmarked (default: the packaged paper "
+                        "scenario; paper-coarse: its drivers with the fast planner); the runs are the bench's own")
     p.add_argument("--method", choices=["full", "coarse"], default=None,
                    help="the drivers' planner.method (default: the drivers' own; full: the full-rate NLP, the "
                         "reference; coarse: the fast planner, cei_sumo/model/coarse_planner.py)")
