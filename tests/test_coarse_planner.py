@@ -177,3 +177,27 @@ def test_cache_build_command_builds_a_scenarios_planners_and_rejects_a_missing_s
     bad = subprocess.run([sys.executable, "-m", "cei_sumo.cli", "cache", "build", "--scenario", str(tmp_path / "no.toml")],
                          capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "no.toml" in bad.stderr
+
+
+@pytest.mark.sumo
+def test_a_pair_run_with_coarse_drivers_keeps_every_plan_under_rho_at_50hz():
+    """Both drivers of a paper-condition run (SUMO) plan with the coarse planner (CasADi's VM here):
+    every step's plan, as the evaluator sees it at 50 Hz, is within rho, and the plans are coarse or
+    full-rate fallbacks."""
+    from cei_sumo.runs.simulation import RunConfig, run
+
+    planner = {"method": "coarse", "compiled": False, "tol": 1e-6, "complementarity_tol": 1e-8, "early_stop": False,
+               "mu_strategy": "monotone", "unconverged_fallback": False, "constraint_fraction": 0.6,
+               "best_of_guesses": True, "reconsider_on_risk": True, "screen_max_iter": 10,
+               "coarse_accept_margin": 0.25, "first_max_iter": 1000, "max_iter": 1000, "retry_max_iter": 1000}
+    frozen = (("planner", tuple(planner.items())),)
+    res = run(RunConfig(gap_m=30.0, dv_kmh=30.0, seed=0, max_time_s=2.0, merge_params=frozen, through_params=frozen))
+    tr = res.trace
+    assert res.summary["merge_emergency_plans"] == 0 and res.summary["through_emergency_plans"] == 0
+    rho = {"merge": 0.625, "through": 0.65}
+    for role, rows in tr.groupby("vehicle"):
+        worst = rows[["risk_collision", "risk_boundary", "risk_crossing"]].max(axis=1)
+        assert (worst <= rho[role] + 1e-12).all(), role
+    guesses = set(tr.loc[tr.replanned.astype(bool), "plan_guess"])
+    assert guesses and guesses <= {"continued", "ahead", "behind", "follow", *(f"{g} (full rate)" for g in
+                                                                           ("continued", "ahead", "behind", "follow"))}
