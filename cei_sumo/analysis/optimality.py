@@ -73,8 +73,9 @@ def reference_ipopt(params) -> dict:
 
 
 def ipopt(params):
-    """The same driver parameters with the IPOPT solver (the references' NLP, :data:`IPOPT_NLP`)."""
-    return replace(params, planner=replace(params.planner, **IPOPT_NLP))
+    """The same driver parameters with the IPOPT solver on the full-rate NLP (the references' NLP,
+    :data:`IPOPT_NLP`, ``planner.method`` full)."""
+    return replace(params, planner=replace(params.planner, **IPOPT_NLP, method="full"))
 
 
 def same_tol_ipopt(params) -> dict:
