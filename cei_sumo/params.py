@@ -392,6 +392,11 @@ class PlannerParams(_Checked):
     """``method = "coarse"`` with ``full_rate_fallback``: first re-solve the cheapest converged coarse plan
     that the 50 Hz evaluator rejected (porosity: its risk rose above ``rho`` between grid points) on the
     full-rate NLP, from its own 50 Hz roll-out, and re-plan from the guesses only if that gives no plan."""
+    full_rate_first: bool = False
+    """``method = "coarse"``: solve a driver's first plan (where the tactic, ahead or behind, is
+    chosen) on the full-rate NLP. From the ``behind`` guess the coarse problem converges to another
+    local optimum than the full-rate one (eq. 1 cost 465 against 208 on a recorded first plan), so
+    the pick rule chose ``ahead`` where the reference merged behind."""
     coarse_accept_margin: float = 1.0
     """``method = "coarse"``: a coarse plan is taken only when its risk at every 50 Hz point is at most
     ``bound + coarse_accept_margin (rho - bound)`` (``bound``: the NLP's, e.g. ``constraint_fraction rho``);

@@ -266,10 +266,19 @@ class CEIDriver:
         # planner.coarse_accept_margin: a coarse plan (risk rows at grid points only) is taken only with
         # this share of the margin from the NLP's bound to rho left at every 50 Hz point
         limit = bound + pp.coarse_accept_margin * (rho - bound) if getattr(self.planner, "screens", False) else rho
-        tried, iterations = self._try_guesses(p, own, belief, guesses, cap, reason, limit)
-        best = self.pick(tried)
         full_rate = False
-        if best is None and pp.method != "full" and pp.full_rate_fallback:
+        if self.plan_states is None and pp.method != "full" and pp.full_rate_first:
+            # planner.full_rate_first: the first plan (which side to merge on) on the full-rate NLP
+            coarse, full_rate = self.planner, True
+            self.planner = coarse.full_rate()
+            try:
+                tried, iterations = self._try_guesses(p, own, belief, self._guesses(own, belief), cap, reason)
+            finally:
+                self.planner = coarse
+        else:
+            tried, iterations = self._try_guesses(p, own, belief, guesses, cap, reason, limit)
+        best = self.pick(tried)
+        if best is None and pp.method != "full" and pp.full_rate_fallback and not full_rate:
             # planner.full_rate_fallback: no coarse plan is acceptable; the same guesses on the full-rate NLP
             coarse = self.planner
             self.planner = coarse.full_rate()
