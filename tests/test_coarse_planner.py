@@ -201,3 +201,16 @@ def test_a_pair_run_with_coarse_drivers_keeps_every_plan_under_rho_at_50hz():
     guesses = set(tr.loc[tr.replanned.astype(bool), "plan_guess"])
     assert guesses and guesses <= {"continued", "ahead", "behind", "follow", *(f"{g} (full rate)" for g in
                                                                            ("continued", "ahead", "behind", "follow"))}
+
+
+@pytest.mark.sumo
+def test_full_rate_first_plans_the_first_replan_on_the_full_rate_nlp_and_then_goes_coarse():
+    from cei_sumo.runs.simulation import RunConfig, run
+
+    planner = {"method": "coarse", "compiled": False, "full_rate_first": True, "early_stop": False,
+               "mu_strategy": "monotone", "unconverged_fallback": False, "constraint_fraction": 0.6}
+    frozen = (("planner", tuple(planner.items())),)
+    tr = run(RunConfig(gap_m=40.0, dv_kmh=20.0, seed=0, max_time_s=0.1, merge_params=frozen,
+                       through_params=frozen)).trace
+    first = tr[tr.replanned.astype(bool) & (tr.replan_reason == "first")]
+    assert len(first) == 2 and first.plan_guess.str.endswith("(full rate)").all()
