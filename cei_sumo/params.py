@@ -42,6 +42,8 @@ LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
                       "retry_fraction": FRACTION, "max_iter": (1, math.inf, False),
                       "first_max_iter": (1, math.inf, False), "retry_max_iter": (1, math.inf, False),
                       "tol": POSITIVE, "complementarity_tol": POSITIVE, "objective_scale": POSITIVE, "mu_init": POSITIVE, "unconverged_plan_s": POSITIVE,
+                      "coarse_step_s": POSITIVE, "screen_max_iter": NON_NEGATIVE,
+                      "coarse_accept_margin": (0.0, 1.0, False),
                       "retry_delay_s": NON_NEGATIVE},
     "DriverParams": {"rho": FRACTION, "desired_speed_mps": POSITIVE},
     "TrafficBehaviourParams": {"waiting_speed_mps": POSITIVE, "yield_after_s": NON_NEGATIVE,
@@ -373,6 +375,43 @@ class PlannerParams(_Checked):
     stage form for fatrop's structure-exploiting interior point; one input per step only).
     The iteration caps, the tolerance and the unconverged fallback that are not set are the
     solver's (:data:`SOLVER_DEFAULTS`), also when a scenario changes the solver."""
+
+    method: Literal["full", "coarse"] = "full"
+    """The planner's numerical method (``solver = "ipopt"`` only). ``full``: the NLP of SPEC
+    section 6 with every state and risk row at the 50 Hz plan points (:class:`.model.planner.Planner`,
+    the reference). ``coarse``: :class:`.model.coarse_planner.CoarsePlanner`, the same eq. (1) over
+    the same 350 points, but states, accelerations and risk rows every ``coarse_step_s`` with the
+    simulator's own 50 Hz steps between them, the steering a cubic B-spline, IPOPT without its
+    gradient-based scaling and its functions compiled (:mod:`.model.compiled`); every plan still
+    passes the driver's 50 Hz evaluator or is not taken."""
+    coarse_step_s: float = 0.1
+    """``method = "coarse"``: the optimisation grid (states, acceleration blocks, risk rows and the
+    steering spline's knots), s; a multiple of the step that divides the horizon."""
+    screen_max_iter: int = 0
+    """``method = "coarse"``: on a replan that solves several tactical guesses, solve each only this
+    many iterations first and converge the most promising one alone (the lowest cost among the
+    screened plans the evaluator accepts; 0: off, every guess converged)."""
+    full_rate_fallback: bool = True
+    """``method = "coarse"``: when no coarse plan is acceptable, re-plan on the full-rate NLP
+    (``method = "full"``) before the emergency plan."""
+    full_rate_polish: bool = True
+    """``method = "coarse"`` with ``full_rate_fallback``: first re-solve the cheapest converged coarse plan
+    that the 50 Hz evaluator rejected (porosity: its risk rose above ``rho`` between grid points) on the
+    full-rate NLP, from its own 50 Hz roll-out, and re-plan from the guesses only if that gives no plan."""
+    full_rate_first: bool = False
+    """``method = "coarse"``: solve a driver's first plan (where the tactic, ahead or behind, is
+    chosen) on the full-rate NLP. From the ``behind`` guess the coarse problem converges to another
+    local optimum than the full-rate one (eq. 1 cost 465 against 208 on a recorded first plan), so
+    the pick rule chose ``ahead`` where the reference merged behind."""
+    coarse_accept_margin: float = 1.0
+    """``method = "coarse"``: a coarse plan is taken only when its risk at every 50 Hz point is at most
+    ``bound + coarse_accept_margin (rho - bound)`` (``bound``: the NLP's, e.g. ``constraint_fraction rho``);
+    1: the evaluator's ``rho``, as for every plan. Below 1 a coarse plan that rides close to ``rho``
+    between its grid points (porosity) goes to the full-rate fallback instead: such plans were
+    replaced for risk every few steps (57 risk replans in one run)."""
+    compiled: bool = True
+    """``method = "coarse"``: evaluate the NLP's functions from C code compiled once and cached on
+    disk (:mod:`.model.compiled`); without a C compiler, a warning and CasADi's own VM."""
 
     def __post_init__(self):
         for name, value in SOLVER_DEFAULTS.get(self.solver, SOLVER_DEFAULTS["ipopt"]).items():

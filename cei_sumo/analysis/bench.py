@@ -55,7 +55,11 @@ def bench_planner(args: argparse.Namespace) -> int:
     from ..params import DriverParams, override
     from ..runs.simulation import RunConfig, run
 
-    roles = production_params(args.solver)
+    roles = production_params(args.solver, args.scenario)
+    if args.method:
+        for params in roles.values():  # the same drivers with another numerical method
+            params["planner"] = dict(params.get("planner", {}), method=args.method,
+                                     **({"screen_max_iter": args.screen} if args.screen is not None else {}))
     merge_planner = override(DriverParams(is_merging=True), roles["merge"])
     for line in describe(roles):
         print(line)
@@ -108,7 +112,8 @@ def bench_planner(args: argparse.Namespace) -> int:
     # initialisation, the first evaluations), i.e. what any replan costs before its first step.
     pl, sol = driver.planner, driver._last_solution
     if sol is not None:
-        p0 = pl.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, 0.75 * driver.params.rho, driver.phi_hist)
+        p0 = pl.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, 0.75 * driver.params.rho, driver.phi_hist,
+                           track=driver.params.track)
         lam = (sol.lam_x, sol.lam_g)
         starts = [pl.solve(p0, own, sol.w, lam, max_iter=0).wall_s for _ in range(20)]
         print(f"solve start-up (warm start, stopped at iteration 0): median {np.median(starts) * 1e3:.1f} ms over 20")
@@ -167,6 +172,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="the drivers' planner (default: paper, the drivers of scenarios/paper.toml; ipopt: the "
                         "default planner, early-stopped; fatrop: fatrop with its defaults); the step timings "
                         "below use the default planner")
+    p.add_argument("--scenario", default="paper",
+                   help="with --solver paper: the scenario whose drivers are benchmarked (default: the packaged paper "
+                        "scenario; paper-coarse: its drivers with the fast planner); the runs are the bench's own")
+    p.add_argument("--method", choices=["full", "coarse"], default=None,
+                   help="the drivers' planner.method (default: the drivers' own; full: the full-rate NLP, the "
+                        "reference; coarse: the fast planner, cei_sumo/model/coarse_planner.py)")
+    p.add_argument("--screen", type=int, default=None, metavar="N",
+                   help="with --method coarse: planner.screen_max_iter (iterations per tactical guess before "
+                        "only the most promising is converged; 0: off; default: the drivers' own)")
     p.set_defaults(func=bench_planner)
     o = sub.add_parser("optimality", help="plans against a converged reference (cost gap, acceptance, speed-up)")
     o.add_argument("--seeds", type=int, default=3,
