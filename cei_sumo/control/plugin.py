@@ -231,7 +231,9 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBeh
         """Attach to a running simulation; ``listen=True`` also registers a step listener.
 
         Reads every merge area of the network (a ``NetworkError`` if there is none) and builds
-        the planners (one per distinct track) before the first step.
+        the planners before the first step: one per driver parameter set, whatever the areas'
+        shapes (an area's lane width and merge-lane length are parameters of each solve; a
+        merging driver's planner is still built per lane width, SPEC section 10).
         """
         if self.api is not None:
             raise RuntimeError("CEIPlugin: already attached; detach() first")
