@@ -206,6 +206,11 @@ def _drive(bridge: SumoBridge, counters: list, more, make_plugin, total_s: float
         stepped = step(api, counters, more, step_s=bridge.step_s, total_s=total_s, plugin=plugin, progress=progress)
         if plugin is not None and stepped.error is None:
             plugin.detach()
+        elif plugin is not None:
+            try:  # SUMO has stopped: the hand-backs may fail, the step listener must go all the same
+                plugin.detach()
+            except Exception:  # noqa: BLE001 (detach removes its listener in a finally)
+                pass
     finally:
         try:
             bridge.close()
