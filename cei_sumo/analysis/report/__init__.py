@@ -2,7 +2,7 @@
 
 Modules: :mod:`.data` (read and group results folders), :mod:`.stats` (intervals, logistic
 regressions), :mod:`.numbers` (every number, per model group), :mod:`.figures` (Figs. 3-7),
-:mod:`.markdown` (``report.md``), :mod:`.build` (all of it into one folder). Needs the
+:mod:`.markdown` (``report.md``), :mod:`.common` (folder names, strict JSON), :mod:`.build` (all of it into one folder). Needs the
 ``[analysis]`` extra (matplotlib, statsmodels).
 """
 

@@ -16,17 +16,16 @@ older summary gets one sentence saying that they are missing.
 from __future__ import annotations
 
 import json
-import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ...runs.metrics import TTC_WINDOW_S, ttc_series_after_crossing
 from ...params import TrackParams
 from . import figures
+from .common import json_safe, shown_folder
 from .data import TTC_SERIES_FILE, Results, ReportInputError, load_results, pooled_grid_keys
 from .markdown import PAPER_HEADWAY_M, comparison_tables, paper_table, relaxation_section
 from .numbers import group_numbers, merging_first_table, relaxation_table
@@ -67,29 +66,6 @@ def _traces(results: Results) -> tuple[dict[str, list], pd.DataFrame, int, int]:
             computed[index] = ttc_series_after_crossing(trace)
     ttc, without_ttc = results.behind_ttc(computed)
     return per_group, ttc, missing, without_ttc
-
-
-def _json_safe(value):
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return None if not math.isfinite(value) else float(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    return value
-
-
-def shown_folder(folder: str | Path) -> str:
-    """A results folder as a report names it: relative to the working directory when it lies
-    below it (a report made from the repository names ``analysis/results/...``), else by its
-    name only, so that a committed report carries no machine path."""
-    path = Path(folder).resolve()
-    try:
-        return path.relative_to(Path.cwd().resolve()).as_posix()
-    except ValueError:
-        return path.name
 
 
 def build_report(folders: list[str | Path], out: str | Path | None = None,
@@ -154,7 +130,7 @@ def build_report(folders: list[str | Path], out: str | Path | None = None,
 
     md = _markdown(results, numbers, first, written, missing, out, notes_text, relax, without_ttc)
     (out / "report.md").write_text(md)
-    (out / "report.json").write_text(json.dumps(_json_safe({
+    (out / "report.json").write_text(json.dumps(json_safe({
         "folders": [shown_folder(f) for f in results.folders], "groups": numbers,
         "merging_first_per_condition": first.to_dict(orient="records"),
         "relaxation_per_condition": relax}), indent=1) + "\n")

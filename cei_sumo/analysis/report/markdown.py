@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from .common import shown_folder
 from .numbers import RELAXATION_MIN_BEHIND, RELAXATION_MIN_SHARE
 
 SIGNIFICANT_P = 0.05
@@ -156,8 +157,6 @@ def relaxation_section(results, relax: list[dict] | None) -> list[str]:
     sentence instead when a summary lacks those fields (written by an older version)."""
     lines = ["## Relaxation after behind-merges", ""]
     if relax is None:
-        from .build import shown_folder
-
         lacking = sorted({f for fields in results.lacking.values() for f in fields})
         folders = ", ".join(f"`{shown_folder(f)}`" for f in results.lacking)
         return lines + [f"The summary of {folders} lacks the fields {', '.join(f'`{f}`' for f in lacking)} (written "

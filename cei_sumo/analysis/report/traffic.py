@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from . import figures
+from .common import json_safe
 from .data import ReportInputError
 from .stats import mean_interval
 
@@ -161,7 +162,5 @@ def build(folders: list[str | Path], out: Path) -> tuple[Path, list[Path], dict]
     fig = figure(nums, out / "traffic_vs_share.png")
     md = out / "report.md"
     md.write_text(markdown(nums, runs, fig))
-    from .build import _json_safe
-
-    (out / "report.json").write_text(json.dumps(_json_safe(nums), indent=1) + "\n")
+    (out / "report.json").write_text(json.dumps(json_safe(nums), indent=1) + "\n")
     return md, [fig], nums
