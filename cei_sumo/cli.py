@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from .helptext import plain, use_help_formatter
+
 EXIT_BAD_INPUT = 2
 LANECHANGE_DURATION_S = 0.0
 """Default of ``run --lanechange-duration`` (= :data:`cei_sumo.control.baseline.LANECHANGE_DURATION_S`), s."""
@@ -227,7 +229,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cei-sumo", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="cei-sumo", description=plain(__doc__.splitlines()[0]))
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -235,8 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--gap", type=float, default=30.0, help="initial bumper-to-bumper gap, m (default 30)")
     r.add_argument("--dv", type=float, default=30.0, help="merging vehicle slower by, km/h (default 30)")
     r.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    r.add_argument("--rho-merge", type=float, default=0.625, help="merging driver's risk threshold")
-    r.add_argument("--rho-through", type=float, default=0.65, help="through driver's risk threshold")
+    r.add_argument("--rho-merge", type=float, default=0.625, help="merging driver's risk threshold rho, in (0, 1] (default 0.625)")
+    r.add_argument("--rho-through", type=float, default=0.65, help="through driver's risk threshold rho, in (0, 1] (default 0.65)")
     r.add_argument("--network", default=None, help="a packaged network (merge, onramp) or a .net.xml with a merge lane (default: merge)")
     r.add_argument("--out", default="results/run", help="output folder (default results/run)")
     r.add_argument("--controller", default="cei", metavar="NAME",
@@ -254,10 +256,10 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default {LATERAL_RESOLUTION_M:g}); applies to the whole simulation")
     r.add_argument("--lane-change-at", type=float, default=None, metavar="Y",
                    help="keep-lane only: the merging vehicle changes lanes from y = Y m on")
-    r.add_argument("--max-time", type=float, default=60.0, help="stop after this many simulated s")
+    r.add_argument("--max-time", type=float, default=60.0, metavar="S", help="stop after this many simulated seconds (default 60)")
     r.add_argument("--gui", action="store_true",
                    help="watch in sumo-gui (through TraCI): the view follows the pair and draws the "
-                        "drivers' plans, beliefs and risk (README: the legend)")
+                        "drivers' plans, beliefs and risk (the legend: docs, Watching a run)")
     _add_view_options(r)
     r.set_defaults(func=_run)
 
@@ -271,10 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("batch", help="run a scenario file's experiment")
     b.add_argument("scenario", help="scenario TOML file, or a packaged scenario's name (paper, smoke ...)")
     b.add_argument("--out", default=None, help="results folder (re-run to resume; default: results/<scenario name>)")
-    b.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    b.add_argument("--engine", choices=["processes", "dask"], default="processes")
-    b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
-    b.add_argument("--limit", type=int, default=None, help="run only the first N runs of the expansion")
+    b.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes (default: all cores)")
+    b.add_argument("--engine", choices=["processes", "dask"], default="processes",
+                   help="where the runs execute: processes (worker processes on this machine; default) or "
+                        "dask (a local Dask cluster of --workers single-threaded workers, or --scheduler's)")
+    b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786 (implies --engine dask)")
+    b.add_argument("--limit", type=int, default=None, metavar="N", help="run only the first N runs of the expansion")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_batch)
 
@@ -314,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--notes", default=None, metavar="FILE",
                      help="a Markdown file inserted after the paper's numbers (calibration, differences)")
     rep.set_defaults(func=_report)
-    return parser
+    return use_help_formatter(parser)
 
 
 def main(argv: list[str] | None = None) -> int:

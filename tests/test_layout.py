@@ -19,8 +19,8 @@ ROOT = Path(__file__).resolve().parents[1] / PACKAGE
 
 LAYERS = ("model", "sumo", "control", "runs", "analysis", "cli")
 """Bottom to top: a module may import from its own layer and the layers below, never above."""
-UNLAYERED = ("params", "resources", "data")
-"""Top-level modules every layer may use (typed parameters, packaged data by name)."""
+UNLAYERED = ("params", "resources", "helptext")
+"""Top-level modules every layer may use (typed parameters, packaged data by name, --help formatting)."""
 SHIMS = ("cei_sumo.plugin", "cei_sumo.controller", "cei_sumo.bench")
 """Kept-name re-exports of modules now in their layer: exempt from the layer rule."""
 

@@ -156,13 +156,18 @@ def _bench_closed_loop(args: argparse.Namespace) -> int:
     return closed_loop_main(args)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m cei_sumo.bench", description=__doc__.splitlines()[0])
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m cei_sumo.bench`` (its help text as :mod:`cei_sumo.cli`'s)."""
+    from ..helptext import plain, use_help_formatter
+
+    parser = argparse.ArgumentParser(prog="python -m cei_sumo.bench", description=plain(__doc__.splitlines()[0]))
     sub = parser.add_subparsers(dest="what", required=True)
     p = sub.add_parser("planner", help="planner build/solve times and evaluator time")
     p.add_argument("--seeds", type=int, default=1, help="seeds per condition (default 1)")
-    p.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
-    p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
+    p.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0], metavar="M",
+                   help="initial gaps of the conditions, m (default 20 30 40)")
+    p.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0], metavar="KMH",
+                   help="speed differences of the conditions, km/h (default 20 30 40)")
     p.add_argument("--solver", choices=["paper", "ipopt", "fatrop"], default="paper",
                    help="the drivers' planner (default: paper, the drivers of scenarios/paper.toml; ipopt: the "
                         "default planner, early-stopped; fatrop: fatrop with its defaults); the step timings "
@@ -172,8 +177,10 @@ def main(argv: list[str] | None = None) -> int:
     o.add_argument("--seeds", type=int, default=3,
                    help="repetitions of each condition of the paper scenario recorded first (default 3: about 140 "
                         "replans); more follow until --per-reason is met")
-    o.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0])
-    o.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0])
+    o.add_argument("--gaps", type=float, nargs="+", default=[20.0, 30.0, 40.0], metavar="M",
+                   help="initial gaps of the conditions, m (default 20 30 40)")
+    o.add_argument("--dvs", type=float, nargs="+", default=[20.0, 30.0, 40.0], metavar="KMH",
+                   help="speed differences of the conditions, km/h (default 20 30 40)")
     o.add_argument("--replans", type=int, default=0,
                    help="re-solve a seeded sample of at least this many replans, every reason kept (default: all)")
     o.add_argument("--per-reason", type=int, default=100,
@@ -198,9 +205,14 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     c.set_defaults(func=_bench_closed_loop)
     t = sub.add_parser("traffic", help="steps/s of a traffic scenario with and without CEI merging")
-    t.add_argument("scenario", nargs="?", default="scenarios/traffic.toml")
+    t.add_argument("scenario", nargs="?", default="scenarios/traffic.toml",
+                   help="traffic scenario file (default scenarios/traffic.toml)")
     t.set_defaults(func=bench_traffic)
-    args = parser.parse_args(argv)
+    return use_help_formatter(parser)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     return args.func(args)
 
 
