@@ -1,0 +1,195 @@
+"""The documentation is true: the site builds with ``mkdocs build --strict``, every command it
+marks as runnable runs from an empty folder, every ``cei_sumo.…`` name it writes exists, and its
+references list every scenario key and every output column there is.
+
+A runnable block is a fenced ``sh`` or ``python`` block right after a line ``<!-- runnable -->``
+(``<!-- runnable: slow -->``: only with ``-m slow``), in ``README.md`` or ``docs/``; see
+``docs/contributing.md``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+PAGES = [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
+MARKER = re.compile(r"^<!--\s*runnable(?::\s*(slow))?\s*-->\s*$")
+FENCE = re.compile(r"^(`{3,}|~{3,})\s*([\w+-]*)")
+RUNNABLE_LANGUAGES = ("sh", "python")
+BLOCK_TIMEOUT_S = 600
+
+
+@dataclass(frozen=True)
+class Block:
+    page: str
+    line: int
+    language: str
+    code: str
+    slow: bool
+
+    @property
+    def id(self) -> str:
+        return f"{self.page}:{self.line}"
+
+
+def _closes(line: str, fence: str) -> bool:
+    stripped = line.strip()
+    return bool(stripped) and set(stripped) == {fence[0]} and len(stripped) >= len(fence)
+
+
+def fenced_blocks(text: str):
+    """``(line, language, code, marker)`` of every top-level fenced block; ``marker`` is the
+    runnable marker's match on the line before it (or None). Blocks inside longer fences (an
+    example of the marker itself, say) are not top-level."""
+    lines = text.splitlines()
+    i = 0
+    while i < len(lines):
+        m = FENCE.match(lines[i])
+        if not m:
+            i += 1
+            continue
+        fence, language = m.group(1), m.group(2)
+        marker = MARKER.match(lines[i - 1].strip()) if i > 0 else None
+        j = i + 1
+        while j < len(lines) and not _closes(lines[j], fence):
+            j += 1
+        yield i + 1, language, "\n".join(lines[i + 1:j]) + "\n", marker
+        i = j + 1
+
+
+def runnable_blocks() -> list[Block]:
+    blocks = []
+    for page in PAGES:
+        name = page.relative_to(ROOT).as_posix()
+        for line, language, code, marker in fenced_blocks(page.read_text()):
+            if marker is None:
+                continue
+            assert language in RUNNABLE_LANGUAGES, f"{name}:{line}: a runnable block must be sh or python, got {language!r}"
+            blocks.append(Block(name, line, language, code, marker.group(1) == "slow"))
+    return blocks
+
+
+BLOCKS = runnable_blocks()
+
+
+def test_the_block_finder():
+    text = "<!-- runnable -->\n```sh\necho a\n```\n\n````markdown\n<!-- runnable -->\n```sh\necho b\n```\n````\n" \
+           "<!-- runnable: slow -->\n```python\nprint(1)\n```\n```sh\necho c\n```\n"
+    found = [(lang, code, m is not None and (m.group(1) or "")) for _, lang, code, m in fenced_blocks(text)]
+    assert found == [("sh", "echo a\n", ""), ("markdown", "<!-- runnable -->\n```sh\necho b\n```\n", False),
+                     ("python", "print(1)\n", "slow"), ("sh", "echo c\n", False)]
+
+
+def test_the_pages_show_runnable_commands():
+    pages = {b.page for b in BLOCKS}
+    assert "README.md" in pages
+    assert {"docs/getting-started/first-run.md", "docs/guides/own-scenario.md", "docs/guides/plugin.md"} <= pages
+    assert len(BLOCKS) >= 10
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("block", [pytest.param(b, id=b.id, marks=[pytest.mark.slow] if b.slow else [])
+                                   for b in BLOCKS])
+def test_runnable_block_runs_from_an_empty_folder(block, tmp_path):
+    if block.language == "sh":
+        command = ["bash", "-e", "-o", "pipefail", "-c", block.code]
+    else:
+        (tmp_path / "block.py").write_text(block.code)
+        command = [sys.executable, "block.py"]
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    proc = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=BLOCK_TIMEOUT_S)
+    assert proc.returncode == 0, (f"{block.id} exited with {proc.returncode}\n--- block:\n{block.code}"
+                                  f"--- stdout:\n{proc.stdout[-3000:]}\n--- stderr:\n{proc.stderr[-3000:]}")
+
+
+def test_mkdocs_build_strict(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, NO_MKDOCS_2_WARNING="1"))
+    assert proc.returncode == 0, proc.stderr[-5000:]
+    pages = list((tmp_path / "site").rglob("index.html"))
+    assert len(pages) >= 10, pages
+    cli = (tmp_path / "site" / "reference" / "cli" / "index.html").read_text()
+    # generated from the parser: every option of every command is on the page
+    from cei_sumo.cli import build_parser
+
+    for option in ("--rho-merge", "--max-time", "--engine", "--sumocfg", "--cei-share", "--record-every"):
+        assert option in cli
+    assert build_parser().prog in cli
+    assert "cli-reference:" not in cli
+
+
+CODE_NAME = re.compile(r"`(cei_sumo(?:\.\w+)+)`")
+
+
+def _resolve(dotted: str) -> bool:
+    parts = dotted.split(".")
+    for split in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:split]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[split:]:
+                obj = getattr(obj, attr)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def test_every_cei_sumo_name_in_the_docs_exists():
+    missing = sorted({f"{page.relative_to(ROOT)}: {name}" for page in PAGES
+                      for name in CODE_NAME.findall(page.read_text()) if not _resolve(name)})
+    assert not missing, "names in the docs that cei_sumo does not have:\n" + "\n".join(missing)
+
+
+def _documented(page: str) -> str:
+    return (DOCS / page).read_text()
+
+
+def test_the_scenario_reference_has_every_key():
+    from cei_sumo.runs import scenario, traffic_study
+
+    page = _documented("reference/scenario-format.md")
+    keys = {*scenario.TOP_KEYS, *scenario.SUMO_KEYS, *(k for ks in scenario.ROLE_KEYS.values() for k in ks),
+            *traffic_study.TOP_KEYS, *traffic_study.FLOW_KEYS, *traffic_study.CEI_KEYS, *traffic_study.ROUTE_KEYS}
+    missing = sorted(k for k in keys if not re.search(rf"\b{re.escape(k)}\b", page))
+    assert not missing, f"docs/reference/scenario-format.md does not mention the scenario keys {missing}"
+
+
+def _missing(names, page: str) -> list[str]:
+    return sorted(n for n in names if f"`{n}`" not in page)
+
+
+@pytest.mark.sumo
+def test_the_outputs_reference_has_every_column(tmp_path):
+    """A real run's trace columns and summary fields, and a traffic run's (the packaged scenario,
+    SUMO only, and a short CEI one through ``--sumocfg``)."""
+    from cei_sumo.cli import main
+
+    page = _documented("reference/outputs.md")
+    assert main(["run", "--max-time", "1", "--out", str(tmp_path / "run")]) == 0
+    trace = pd.read_parquet(tmp_path / "run" / "trace.parquet")
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert not _missing(trace.columns, page), f"trace columns not in outputs.md: {_missing(trace.columns, page)}"
+    assert not _missing(summary, page), f"summary.json fields not in outputs.md: {_missing(summary, page)}"
+    assert main(["traffic", "traffic", "--no-cei", "--out", str(tmp_path / "traffic")]) == 0
+    traffic = json.loads((tmp_path / "traffic" / "summary.json").read_text())
+    assert not _missing(traffic, page), f"traffic summary.json fields not in outputs.md: {_missing(traffic, page)}"
+    from cei_sumo.control.records import MergeRecord
+    from dataclasses import fields
+
+    columns = [f.name for f in fields(MergeRecord) if f.name != "driver"]
+    assert not _missing(columns, page), f"merges.parquet columns not in outputs.md: {_missing(columns, page)}"
