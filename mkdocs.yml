@@ -1,6 +1,8 @@
 site_name: cei-sumo
 site_description: The Communication-Enabled Interaction (CEI) model of human highway merging, driving vehicles in SUMO
 docs_dir: docs
+exclude_docs: |
+  hooks/
 strict: true
 validation:
   omitted_files: warn

@@ -159,12 +159,27 @@ def _documented(page: str) -> str:
     return (DOCS / page).read_text()
 
 
+TRAFFIC_KEY_MODULES = ("cei_sumo.runs.traffic_study", "cei_sumo.runs.traffic_file")
+"""Where the traffic scenario's key lists may be defined (the first that has a name wins)."""
+
+
+def _traffic_keys(name: str) -> tuple:
+    for module in TRAFFIC_KEY_MODULES:
+        try:
+            value = getattr(importlib.import_module(module), name, None)
+        except ImportError:
+            continue
+        if value is not None:
+            return tuple(value)
+    raise AssertionError(f"no traffic scenario key list {name} in {TRAFFIC_KEY_MODULES}")
+
+
 def test_the_scenario_reference_has_every_key():
-    from cei_sumo.runs import scenario, traffic_study
+    from cei_sumo.runs import scenario
 
     page = _documented("reference/scenario-format.md")
     keys = {*scenario.TOP_KEYS, *scenario.SUMO_KEYS, *(k for ks in scenario.ROLE_KEYS.values() for k in ks),
-            *traffic_study.TOP_KEYS, *traffic_study.FLOW_KEYS, *traffic_study.CEI_KEYS, *traffic_study.ROUTE_KEYS}
+            *(k for name in ("TOP_KEYS", "FLOW_KEYS", "CEI_KEYS", "ROUTE_KEYS") for k in _traffic_keys(name))}
     missing = sorted(k for k in keys if not re.search(rf"\b{re.escape(k)}\b", page))
     assert not missing, f"docs/reference/scenario-format.md does not mention the scenario keys {missing}"
 
