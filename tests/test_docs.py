@@ -121,13 +121,27 @@ def test_mkdocs_build_strict(tmp_path):
     pages = list((tmp_path / "site").rglob("index.html"))
     assert len(pages) >= 10, pages
     cli = (tmp_path / "site" / "reference" / "cli" / "index.html").read_text()
-    # generated from the parser: every option of every command is on the page
+    assert "cli-reference:" not in cli
+    # generated from the parsers: every command and every option of it is on the page
+    import argparse
+
+    from cei_sumo.analysis.bench import build_parser as bench_parser
     from cei_sumo.cli import build_parser
 
-    for option in ("--rho-merge", "--max-time", "--engine", "--sumocfg", "--cei-share", "--record-every"):
-        assert option in cli
-    assert build_parser().prog in cli
-    assert "cli-reference:" not in cli
+    def walk(parser, name):
+        yield name, parser
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub, child in action.choices.items():
+                    yield from walk(child, f"{name} {sub}")
+
+    missing = []
+    for name, parser in [*walk(build_parser(), "cei-sumo"), *walk(bench_parser(), "python -m cei_sumo.bench")]:
+        if f"<code>{name}</code>" not in cli:
+            missing.append(name)
+        missing += [f"{name} {o}" for a in parser._actions if not isinstance(a, argparse._HelpAction)
+                    for o in a.option_strings if o not in cli]
+    assert not missing, f"not in the generated command-line reference: {missing}"
 
 
 CODE_NAME = re.compile(r"`(cei_sumo(?:\.\w+)+)`")
