@@ -16,7 +16,7 @@ else:
     binary = "sumo"
 import sumolib
 
-from cei_sumo.control.plugin import CEIPlugin  # CEI
+from cei_sumo.plugin import CEIPlugin  # CEI
 
 here = Path(__file__).resolve().parent
 net = here.parent / "networks" / "onramp" / "onramp.net.xml"

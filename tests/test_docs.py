@@ -222,3 +222,19 @@ def test_the_outputs_reference_has_every_column(tmp_path):
 
     columns = [f.name for f in fields(MergeRecord) if f.name != "driver"]
     assert not _missing(columns, page), f"merges.parquet columns not in outputs.md: {_missing(columns, page)}"
+
+
+def test_the_documented_scenario_files_load(tmp_path):
+    """Both complete examples of docs/reference/scenario-format.md are valid scenario files: the
+    run scenario expands into the paper's 900 runs, the traffic study into 4 shares x 3 seeds."""
+    from cei_sumo.runs.scenario import load_scenario
+
+    blocks = [code for _, language, code, _ in fenced_blocks(_documented("reference/scenario-format.md"))
+              if language == "toml"]
+    assert len(blocks) == 2
+    counts = []
+    for i, code in enumerate(blocks):
+        path = tmp_path / f"example{i}.toml"
+        path.write_text(code)
+        counts.append(len(load_scenario(path).runs))
+    assert counts == [900, 12]

@@ -354,11 +354,9 @@ def test_cli_reports_bad_scenario_in_one_line_with_exit_code_2(tmp_path):
     assert debug.returncode != 0 and "Traceback" in debug.stderr
 
 
-def test_the_readme_example_is_a_valid_scenario(tmp_path):
-    readme = REPO / "README.md"
-    if not readme.exists():
-        pytest.skip("no README.md")
-    section = readme.read_text().split("## Batch runs and scenario files", 1)[-1]
+def test_the_documented_example_is_a_valid_scenario(tmp_path):
+    page = REPO / "docs" / "reference" / "scenario-format.md"
+    section = page.read_text().split("## Run scenarios", 1)[-1]
     example = section.split("```toml\n", 1)[1].split("```", 1)[0]
     sc = load_scenario(write(tmp_path, example, "example.toml"))
     assert len(sc.runs) == 900
