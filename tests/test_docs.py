@@ -238,3 +238,29 @@ def test_the_documented_scenario_files_load(tmp_path):
         path.write_text(code)
         counts.append(len(load_scenario(path).runs))
     assert counts == [900, 12]
+
+
+INSTALL_COMMAND = 'python -m venv .venv && . .venv/bin/activate && pip install -e ".[test]"'
+TEST_COMMAND = "python -m pytest"
+ROUND = re.compile(r"\brounds?\s+(?:\d+|one|two|three|four|five|six|seven|eight|nine|ten|eleven|twelve|thirteen)\b",
+                   re.IGNORECASE)
+
+
+def test_the_readme_is_a_landing_page():
+    """At most 200 lines, with the install command, the first run and the test command as
+    they were, and ``.ci/run`` calling exactly that test command."""
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 200
+    blocks = [code for _, language, code, _ in fenced_blocks(readme) if language == "sh"]
+    assert any(INSTALL_COMMAND in code for code in blocks)
+    assert "cei-sumo run\n" in blocks
+    assert f"{TEST_COMMAND}\n" in blocks
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert re.search(rf'^{re.escape(TEST_COMMAND)} "\$@"$', ci, re.MULTILINE), "`.ci/run` must call the README's test command"
+
+
+def test_the_user_docs_tell_no_development_rounds():
+    """How the project got here belongs in analysis/ and the commit messages, not in the README
+    or the manual."""
+    found = [f"{page.relative_to(ROOT)}: {m.group(0)!r}" for page in PAGES for m in ROUND.finditer(page.read_text())]
+    assert not found, found
