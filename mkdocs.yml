@@ -58,6 +58,7 @@ nav:
       - Watching a run: getting-started/watching.md
   - Guides:
       - Your own SUMO scenario: guides/own-scenario.md
+      - Networks and merge areas: guides/networks.md
       - The plugin in your own loop: guides/plugin.md
       - Traffic studies as batches: guides/traffic-studies.md
       - The paper's experiment and its report: guides/paper-experiment.md
