@@ -176,3 +176,22 @@ def test_warm_up_is_excluded_from_the_flow_metrics() -> None:
     assert m["mean_delay_s"] == pytest.approx(0.5) and m["ramp_mean_delay_s"] == pytest.approx(1.0)
     assert m["through_mean_delay_s"] == pytest.approx(0.0)
     assert m["throughput_veh_per_h"] == pytest.approx(2 / (90 / 3600))
+
+
+@pytest.mark.sumo
+def test_selected_vehicles_whose_routes_pass_no_merge_area_are_counted_and_warned_about_once(tmp_path: Path,
+                                                                                              capsys) -> None:
+    """Two CEI-typed vehicles start downstream of the merge area (edge ``s1``): selected, never
+    driven; the plugin warns once (at the first) and the summary counts both."""
+    cfg = user_scenario(tmp_path / "user", end_s=30.0)
+    routes = tmp_path / "user" / "r.rou.xml"
+    routes.write_text(routes.read_text().replace("</routes>", "".join(
+        f'  <vehicle id="{v}" type="merger" depart="{t}"><route edges="s1"/></vehicle>\n'
+        for v, t in (("past1", 2), ("past2", 4))) + "</routes>"))
+    out = tmp_path / "out"
+    with pytest.warns(UserWarning, match=r"'past1'.s route passes none of the network's 1 merge area") as record:
+        assert main(["traffic", "--sumocfg", str(cfg), "--cei-vtype", "merger", "--out", str(out)]) == 0
+    assert sum("passes none of the network" in str(w.message) for w in record) == 1  # once
+    s = json.loads((out / "summary.json").read_text())
+    assert s["cei_selected_without_area"] == 2 and s["cei_vehicles_selected"] >= s["cei_vehicles_driven"] + 2
+    assert "2 whose routes pass no merge area" in capsys.readouterr().out

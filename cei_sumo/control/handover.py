@@ -79,6 +79,18 @@ class TakeOverHandBack:
         if self._selected(vid):
             self._watch.add(vid)
             self.selected.add(vid)
+            if self._area_edges.isdisjoint(self.api.vehicle.getRoute(vid)):
+                self._note_without_area(vid)
+
+    def _note_without_area(self, vid: str) -> None:
+        """A selected vehicle whose route passes no merge area (:func:`~cei_sumo.sumo.areas.area_edges`)
+        is never driven: counted (``counts()["without_area"]``), and warned about once, at the first."""
+        self.selected_without_area.add(vid)
+        if len(self.selected_without_area) == 1:
+            warnings.warn(f"CEIPlugin: selected vehicle {vid!r}'s route passes none of the network's "
+                          f"{len(self.areas)} merge area(s), so CEI never drives it; the number of such "
+                          "vehicles is counted (cei_selected_without_area in a traffic run's summary)",
+                          stacklevel=2)
 
     def _can_take_over(self, vid: str, i: int, road: tuple[str, int], s: np.ndarray) -> bool:
         area = self.areas[i]

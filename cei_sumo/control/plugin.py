@@ -118,6 +118,7 @@ from ..model.multi import DEFAULT_MAX_OTHERS
 from ..params import BEHAVIOURS, DESIRED_SPEED_MPS, TRAFFIC_BEHAVIOUR, DriverParams, TrafficBehaviourParams, override
 from ..resources import network_path
 from ..sumo.bridge import EdgeReader, SumoBridge
+from ..sumo.areas import area_edges
 from ..sumo.network import MergeFrame, read_merge_areas
 from .areas import AreaPicture
 from .behaviour import TrafficBehaviour
@@ -203,6 +204,9 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBeh
         self._watch: set[str] = set()
         self.selected: set[str] = set()
         """Every vehicle chosen for CEI driving so far (departed, of ``ids`` or ``vtypes`` at ``share``)."""
+        self.selected_without_area: set[str] = set()
+        """The selected vehicles whose routes pass no merge area (never driven; warned about once)."""
+        self._area_edges: frozenset[str] = frozenset()
         self._armed: dict[str, dict] = {}
         self._arm_areas: dict[str, list[int]] = {}
         """Edge id -> the areas whose merge lane it is (or leads onto)."""
@@ -239,6 +243,7 @@ class CEIPlugin(AreaPicture, TakeOverHandBack, DriverLoop, Recording, TrafficBeh
             raise RuntimeError("CEIPlugin: already attached; detach() first")
         net = network_path(self.net_file) if self.net_file else conn.simulation.getOption("net-file")
         self.areas = read_merge_areas(net)
+        self._area_edges = area_edges(self.areas)
         self.frame = self.areas[0]
         self.api = conn
         self.bridge = SumoBridge.attach(conn, self.frame)

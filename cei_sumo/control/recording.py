@@ -83,7 +83,8 @@ class Recording:
         ``driven`` (taken over at least once), ``merged`` (merges made by the model: merging
         vehicles whose lane crossing happened while driven, not handed back as stalled),
         ``stalled`` (merging vehicles handed to SUMO after standing ``stall_s``) and
-        ``collisions`` (take-overs with an overlap, ``MergeRecord.collision_with``)."""
+        ``collisions`` (take-overs with an overlap, ``MergeRecord.collision_with``) and
+        ``without_area`` (selected vehicles whose routes pass no merge area: never driven)."""
         recs = self.merge_records
         merging = [r for r in recs if r.role == "merge"]
         return {"selected": len(self.selected),
@@ -91,4 +92,5 @@ class Recording:
                 "merged": len({r.vehicle_id for r in merging
                                if r.crossing_t_s == r.crossing_t_s and r.hand_back_reason != "stalled"}),
                 "stalled": sum(1 for r in merging if r.hand_back_reason == "stalled"),
-                "collisions": sum(1 for r in recs if r.collision_with)}
+                "collisions": sum(1 for r in recs if r.collision_with),
+                "without_area": len(self.selected_without_area)}

@@ -180,13 +180,15 @@ def _merge_summary(summary: dict, plugin) -> pd.DataFrame:
 def _cei_summary(summary: dict, plugin) -> None:
     """What became of the CEI vehicles (:meth:`~cei_sumo.control.plugin.CEIPlugin.counts`):
     ``cei_vehicles_selected``, ``cei_vehicles_driven``, ``cei_merged`` (merges made by the
-    model, stalls not counted), ``merges_stalled``, ``merge_collisions``; zeros without CEI."""
+    model, stalls not counted), ``merges_stalled``, ``merge_collisions``,
+    ``cei_selected_without_area`` (selected, but their routes pass no merge area); zeros without CEI."""
     c = plugin.counts() if plugin is not None else {}
     summary["cei_vehicles_selected"] = int(c.get("selected", 0))
     summary["cei_vehicles_driven"] = int(c.get("driven", 0))
     summary["cei_merged"] = int(c.get("merged", 0))
     summary["merges_stalled"] = int(c.get("stalled", 0))
     summary["merge_collisions"] = int(c.get("collisions", 0))
+    summary["cei_selected_without_area"] = int(c.get("without_area", 0))
 
 
 def _drive(bridge: SumoBridge, counters: list, more, make_plugin, total_s: float | None, progress: bool | None):
@@ -362,7 +364,9 @@ def describe(summary: dict) -> str:
     if s["cei"]:
         cei = (f"CEI vehicles: {s['cei_vehicles_selected']} selected, {s['cei_vehicles_driven']} driven, "
                f"{s['cei_merged']} merged by the model, {s['merges_stalled']} stalled (handed to SUMO), "
-               f"{s['merge_collisions']} collisions; ")
+               f"{s['merge_collisions']} collisions"
+               + (f", {s['cei_selected_without_area']} whose routes pass no merge area"
+                  if s.get("cei_selected_without_area") else "") + "; ")
     else:
         cei = f"{s['cei_vehicles']} CEI-typed vehicles left to SUMO; " if s.get("cei_vehicles") else ""
     flow = (f"throughput {s['throughput_veh_per_h']:.0f} veh/h, mean speed {s['mean_speed_mps']:.1f} m/s, "
