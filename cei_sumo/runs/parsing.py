@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from ..params import DriverParams, override
+
 CELL_WIDTH, REP_WIDTH = 2, 3
 """Minimum zero-padded widths of the cell and repetition numbers in run ids."""
 _UNIT_SUFFIX = re.compile(r"_(m|kmh|mps|mps2|s)$")
@@ -169,3 +171,14 @@ def _label_value(i: int, value: Any) -> str:
     if isinstance(value, str):
         return re.sub(r"[^A-Za-z0-9]+", "-", value).strip("-") or f"v{i}"
     return f"v{i}"
+
+
+def _check_driver_table(key: str, table: dict) -> None:
+    """A driver's parameter overrides (a ``[<role>.cei]`` table) as :func:`cei_sumo.params.override`
+    takes them on :class:`~cei_sumo.params.DriverParams`: an unknown name or a value out of
+    range is a :class:`_Bad` naming the field."""
+    try:
+        override(DriverParams(), table, where=key)
+    except ValueError as exc:
+        k, _, msg = str(exc).partition(": ")
+        raise _Bad(k, msg) from None

@@ -51,10 +51,10 @@ from typing import Any
 
 import numpy as np
 
-from .parsing import (CELL_WIDTH, REP_WIDTH, Scenario, ScenarioError, _Bad,  # noqa: F401
+from .parsing import (CELL_WIDTH, REP_WIDTH, Scenario, ScenarioError, _Bad, _check_driver_table,  # noqa: F401
                       _flatten_grid, _integer, _is_number, _known, _labellers, _number, _set_path,
                       _string, _table, content_hash, derive_seed)
-from ..params import DESIRED_SPEED_MPS, STEP_S, DriverParams, VehicleParams, override
+from ..params import DESIRED_SPEED_MPS, STEP_S, VehicleParams
 from ..params import freeze as _freeze
 from ..params import thaw as _thaw
 from .simulation import CONTROLLERS, ROLES, RunConfig
@@ -202,11 +202,7 @@ def _overrides_cei(role: str, table: Any) -> tuple:
     for name, why in RESERVED_CEI.items():
         if name in table:
             raise _Bad(f"{key}.{name}", f"cannot be overridden here ({why.replace('<role>', role)})")
-    try:
-        override(DriverParams(), table, where=key)
-    except ValueError as exc:
-        k, _, msg = str(exc).partition(": ")
-        raise _Bad(k, msg) from None
+    _check_driver_table(key, table)
     return _freeze(table)
 
 

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..params import BEHAVIOURS, STEP_S, DriverParams, override
+from ..params import BEHAVIOURS, STEP_S
 from ..resources import network_path
-from .parsing import _Bad, _integer, _known, _number, _string, _table
+from .parsing import _Bad, _check_driver_table, _integer, _known, _number, _string, _table
 
 try:
     import tomllib
@@ -103,11 +103,7 @@ def _driver_overrides(key: str, table: Any) -> tuple:
     table = _table(key, table)
     if "is_merging" in table:
         raise _Bad(f"{key}.is_merging", "cannot be overridden here (given by the role)")
-    try:
-        override(DriverParams(), table, where=key)
-    except ValueError as exc:
-        k, _, msg = str(exc).partition(": ")
-        raise _Bad(k, msg) from None
+    _check_driver_table(key, table)
     return _freeze(table)
 
 
