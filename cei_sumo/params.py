@@ -51,7 +51,8 @@ LIMITS: dict[str, dict[str, tuple[float, float, bool]]] = {
                                "yield_space_m": NON_NEGATIVE, "yield_hold_s": POSITIVE, "yield_range_m": POSITIVE,
                                "waiting_replan_s": POSITIVE,
                                "impatience_after_s": NON_NEGATIVE, "rho_raise_per_s": NON_NEGATIVE,
-                               "rho_max": FRACTION},
+                               "lane_end_raise_per_s": NON_NEGATIVE,
+                               "rho_max": FRACTION, "lane_end_rho_max": POSITIVE},
 }
 """The admissible range of each numeric parameter, per class and field: ``(low, high, low_open)``.
 :func:`override` and the classes themselves reject a value outside it (a scenario file's
@@ -536,11 +537,21 @@ class TrafficBehaviourParams(_Checked):
       merger's belief sees a decelerating follower (eq. 3's stop rule) and its collision risk
       falls: it merges by its own plan;
     - **looking for a gap**: a waiting merger replans every ``waiting_replan_s`` (the paper's
-      driver replans only when its risk exceeds ``rho`` or its plan ends);
+      driver replans only when its risk exceeds ``rho`` or its plan ends), and such a replan
+      solves and compares every tactical guess (the paper's pick rule would keep the continued
+      standstill plan, or take the least risky guess, which is the one that keeps standing);
     - **impatience** (gap-acceptance studies: the accepted gap shrinks with the waiting time):
-      after ``impatience_after_s`` of waiting the merging driver's threshold rises by
-      ``rho_raise_per_s`` per second, up to ``rho_max`` (its planner's bound, ``0.75 rho``, rises
-      with it); back to its own ``rho`` once it is no longer waiting.
+      after ``impatience_after_s`` of waiting, the thresholds of the plans that *leave the merge
+      lane* rise: collision and lane crossing by ``rho_raise_per_s`` per second up to ``rho_max``,
+      the road boundary (the lane end's risk, eq. 9) by ``lane_end_raise_per_s`` up to
+      ``lane_end_rho_max``; the planner's bounds (``0.75 rho``) rise with them. Plans that stay
+      in the merge lane keep the driver's own ``rho`` and bound. Back to its own ``rho`` once it
+      has merged. Why the lane end: a merger stops where eq. 9's end sigmoid reaches its bound
+      (``y ~ l_ml - 29 m``), and from there every path to the through lane crosses more of that
+      risk (eq. 9's ``s_m,lat`` rises towards the lane marking, and the path moves on towards
+      the end): with its own threshold no plan leaves, and raising every threshold only lets it
+      creep on to the next such point (measured: from a standstill at 65 m of a 94 m lane,
+      leaving needs a boundary threshold of ~1.0 at ``rho = 0.625``).
 
     Off (:data:`PAPER_BEHAVIOUR`) in the paper's experiment (``scenarios/paper.toml``: two
     vehicles, no one to yield, a 300 m merge lane); on (:data:`TRAFFIC_BEHAVIOUR`) in traffic
@@ -576,7 +587,15 @@ class TrafficBehaviourParams(_Checked):
     rho_raise_per_s: float = 0.03
     """Rise of the waiting merger's threshold per second of waiting after ``impatience_after_s``, 1/s."""
     rho_max: float = 0.85
-    """Highest threshold impatience reaches."""
+    """Highest collision and lane-crossing threshold impatience reaches (for plans that leave the
+    merge lane)."""
+    lane_end_raise_per_s: float = 0.2
+    """Rise of the waiting merger's road-boundary threshold per second of impatience, for plans
+    that leave the merge lane (the lane end's risk it accepts to take a gap), 1/s."""
+    lane_end_rho_max: float = 1.3
+    """Highest road-boundary threshold impatience reaches for plans that leave the merge lane. Above
+    the lane end's risk (eq. 9 reaches ~1 at the end): a merger that has waited long enough is no
+    longer held back by the lane end, only by the collision risk of the gap it takes."""
 
 
 PAPER_BEHAVIOUR = TrafficBehaviourParams()

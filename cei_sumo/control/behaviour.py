@@ -28,7 +28,8 @@ class TrafficBehaviour:
             if d.role != "merge" or d.handover_since_s is not None:
                 continue
             if d.side != "merge":  # merged: its own threshold again
-                d.waited_s, d.driver.rho_raise, d.yielder = 0.0, 0.0, None
+                d.waited_s, d.yielder = 0.0, None
+                d.driver.clear_raise()
                 continue
             waiting = d.state[3] < b.waiting_speed_mps
             if waiting:
@@ -38,8 +39,10 @@ class TrafficBehaviour:
                     d.driver.replan_requested = True
             d.record.waited_s = max(d.record.waited_s, d.waited_s)
             if b.impatience:
-                room = max(0.0, b.rho_max - d.driver.params.rho)
-                d.driver.rho_raise = min(room, max(0.0, d.waited_s - b.impatience_after_s) * b.rho_raise_per_s)
+                impatient_s = max(0.0, d.waited_s - b.impatience_after_s)
+                rho = d.driver.params.rho
+                d.driver.rho_raise = min(max(0.0, b.rho_max - rho), impatient_s * b.rho_raise_per_s)
+                d.driver.lane_end_raise = min(max(0.0, b.lane_end_rho_max - rho), impatient_s * b.lane_end_raise_per_s)
                 d.record.rho_max_used = max(d.record.rho_max_used, d.driver.rho)
             if b.yielding and waiting and d.waited_s >= b.yield_after_s:
                 self._ask_to_yield(d, states[d.area])

@@ -193,8 +193,8 @@ class CoarsePlanner(Planner):
             self._full = Planner.shared(params, self.step_s, self.n_others)
         return self._full
 
-    def solve(self, p, x0, w0, lam=None, max_iter=None) -> PlanSolution:
+    def solve(self, p, x0, w0, lam=None, max_iter=None, slack=None) -> PlanSolution:
         if lam is not None and (len(lam[0]) != self.n_w or len(lam[1]) != self._lbg.size):
             lam = None
-        return super().solve(p, x0, w0, lam, max_iter)
+        return super().solve(p, x0, w0, lam, max_iter, slack)
 

@@ -41,6 +41,9 @@ from .vehicle import CasadiRollouts, clipped_step, pursuit_inputs
 OFF_PLAN_TOL = 1e-6
 """Largest difference (m, rad, m/s) between the actual state and the plan's prediction for a
 continued plan to be shifted as it is (:meth:`CEIDriver._continue_plan`)."""
+STAY_BOUND_TOL = 1e-3
+"""Tolerance on the driver's own NLP bound for a plan solved under raised thresholds that stays in
+the merge lane (:meth:`CEIDriver._solve_judged`): the solver's constraint tolerance, generously."""
 BEHIND_MARGIN_M = 5.0
 """Clearance the ``behind`` initial guess waits for before it merges, m (guess only)."""
 
@@ -104,16 +107,51 @@ class CEIDriver:
         merger looking for a gap, :class:`~cei_sumo.params.TrafficBehaviourParams`); reset by the
         replan. Never set in the paper's model."""
         self.rho_raise = 0.0
-        """Added to ``params.rho`` by the caller (the plugin's impatience of a waiting merger,
+        """Added by the caller to ``params.rho`` for the collision and lane-crossing parts of plans
+        that leave the merge lane (the plugin's impatience of a waiting merger,
         :class:`~cei_sumo.params.TrafficBehaviourParams`); 0 in the paper's model."""
+        self.lane_end_raise = 0.0
+        """Added by the caller to ``params.rho`` for the road-boundary part of plans that leave the
+        merge lane (the same impatience: the lane end's risk it accepts to take a gap); 0 in the
+        paper's model."""
+        self._plan_limits: np.ndarray | None = None
+        self._accepted_under: dict = {}
+        self._bound_fraction = params.planner.constraint_fraction
+        self._looking = False
+        """Thresholds ``(collision, road boundary, lane crossing)`` the current plan was accepted
+        under (:meth:`limits`); ``None``: the driver's own ``rho`` for each part."""
         self.replan_log: list | None = None
         """Set to a list to record every replan's problem (parameters, initial guesses, belief,
         reason) and outcome, for ``python -m cei_sumo.bench optimality``; ``None``: off."""
 
     @property
     def rho(self) -> float:
-        """The risk threshold in force: ``params.rho`` plus :attr:`rho_raise` (the paper: ``rho``)."""
+        """The highest collision threshold in force: ``params.rho`` plus :attr:`rho_raise` (the paper:
+        ``rho``)."""
         return self.params.rho + self.rho_raise
+
+    @property
+    def impatient(self) -> bool:
+        """Whether the caller raised the thresholds of plans that leave the merge lane."""
+        return self.rho_raise > 0.0 or self.lane_end_raise > 0.0
+
+    def limits(self, raised: bool = False) -> np.ndarray:
+        """Thresholds ``(collision, road boundary, lane crossing)`` a plan is judged by: ``rho``
+        for each (the paper); ``raised`` (a plan that leaves the merge lane, while
+        :attr:`impatient`): plus :attr:`rho_raise`, :attr:`lane_end_raise`, :attr:`rho_raise`."""
+        r = self.params.rho
+        if not raised:
+            return np.full(3, r)
+        return np.array([r + self.rho_raise, r + self.lane_end_raise, r + self.rho_raise])
+
+    def leaves_merge_lane(self, states: np.ndarray) -> bool:
+        """Whether a plan's points reach the lane marking (``x <= lw / 2``): it merges."""
+        return bool(np.min(states[:, 0]) <= 0.5 * self.params.track.lane_width_m)
+
+    def clear_raise(self) -> None:
+        """Back to the driver's own thresholds (the caller's impatience ends: merged)."""
+        self.rho_raise = self.lane_end_raise = 0.0
+        self._plan_limits = None
 
     # -- evaluation --------------------------------------------------------------------------
 
@@ -201,7 +239,7 @@ class CEIDriver:
                     and self._last_solution.w.size == planner.n_w):  # not a plan of another planner's layout
                 lam = planner.shift_multipliers(self._last_solution, self._steps_since_solve)
             yield planner.pack(self.plan_states, self.plan_inputs), lam, "continued"
-            if not self.params.planner.multi_start or self.emergency_last:
+            if not self.params.planner.multi_start or (self.emergency_last and not self._looking):
                 return
         guesses = list(self._tactical_guesses(own, belief))
         if not self.params.planner.best_of_guesses:
@@ -222,7 +260,7 @@ class CEIDriver:
         if not np.all(np.isfinite(sol.inputs)):
             return converged, False, None
         states = self.rollouts.open_loop(own, sol.inputs)
-        return converged, max(self.evaluate(states[1:], belief)) <= rho, states
+        return converged, bool(np.all(np.asarray(self.evaluate(states[1:], belief)) <= rho)), states
 
     def stop_after(self, label: str, verdict, reason: str = "") -> bool:
         """The pick rule's early stop: a converged, acceptable continued plan is kept at once
@@ -232,9 +270,13 @@ class CEIDriver:
         converged acceptable one is taken)."""
         converged, acceptable, _ = verdict
         pp = self.params.planner
+        # a replan the caller requested (a waiting merger looking for a gap) solves and compares
+        # every tactical guess: the continued standstill plan alone re-converges where it stands,
+        # and the least risky guess is the one that keeps standing
+        looking = reason == "requested"
         if label == "continued":
-            return converged and acceptable and not (pp.reconsider_on_risk and reason == "risk")
-        return converged and acceptable and not pp.best_of_guesses
+            return converged and acceptable and not (looking or (pp.reconsider_on_risk and reason == "risk"))
+        return converged and acceptable and not (pp.best_of_guesses or looking)
 
     def pick(self, tried):
         """The plan taken from the solves ``[(label, solution, verdict)]`` tried so far:
@@ -258,8 +300,11 @@ class CEIDriver:
         is executed for ``unconverged_plan_s`` only, then replaced by a normal replan.
         """
         pp = self.params.planner
-        rho = self.rho
-        bound = (pp.retry_fraction if self.emergency_last else pp.constraint_fraction) * rho
+        rho = self.params.rho
+        self._looking = reason == "requested"
+        self._bound_fraction = pp.retry_fraction if self.emergency_last else pp.constraint_fraction
+        bound = self._bound_fraction * rho
+        self._accepted_under = {}
         p = self.planner.parameters(own, belief.mu_m, belief.sigma_m, belief.gamma, bound, self.phi_hist,
                                     track=self.params.track)
         iterations = 0
@@ -310,6 +355,7 @@ class CEIDriver:
             self._emergency(own, belief)
             return tried[-1][1].status, iterations  # the last solve's status
         label, sol, states, converged = best
+        self._plan_limits = self._accepted_under.get(id(sol))
         self.plan_states, self.plan_inputs = states, sol.inputs
         self.tail_target_x_m = self._nearest_lane_centre(states[-1, 0])
         self._last_solution = sol
@@ -340,9 +386,12 @@ class CEIDriver:
         rest, n = self._try_guesses(p, own, belief, self._guesses(own, belief), cap, reason)
         return more + rest, iterations + n
 
-    def _solve_one(self, p, own, w0, lam, cap, belief, rho):
+    def _solve_one(self, p, own, w0, lam, cap, belief, rho, slack=None):
         """One solve from a guess and its verdict (:meth:`judge`), counted in the trace row."""
-        sol = self.planner.solve(p, own, w0, lam, max_iter=cap)
+        if slack is None:
+            sol = self.planner.solve(p, own, w0, lam, max_iter=cap)
+        else:
+            sol = self.planner.solve(p, own, w0, lam, max_iter=cap, slack=slack)
         self.solves += 1
         self.solve_times_s.append(sol.wall_s)
         self._row["solver_wall_s"] += sol.wall_s
@@ -363,23 +412,62 @@ class CEIDriver:
         rho, pp = (self.params.rho if limit is None else limit), self.params.planner
         tried, iterations, screened = [], 0, []
         screen = pp.screen_max_iter if getattr(self.planner, "screens", False) else 0
+        raised = self._raised(p, rho)
         for w0, lam, label in guesses:
+            how = raised if (raised is not None and label != "continued") else None
             if screen and label != "continued" and cap > screen:
-                sol, verdict = self._solve_one(p, own, w0, lam, screen, belief, rho)
+                sol, verdict = self._solve_judged(p, own, w0, lam, screen, belief, rho, how)
                 iterations += sol.iterations
                 (tried if verdict[0] else screened).append((label, sol, verdict))
                 continue
-            sol, verdict = self._solve_one(p, own, w0, lam, cap, belief, rho)
+            sol, verdict = self._solve_judged(p, own, w0, lam, cap, belief, rho, how)
             iterations += sol.iterations
             tried.append((label, sol, verdict))
             if self.stop_after(label, verdict, reason):
                 return tried, iterations
         if screened:
             label, first, _ = min(screened, key=lambda t: (not t[2][1], t[1].cost))
-            sol, verdict = self._solve_one(p, own, first.w, (first.lam_x, first.lam_g), cap - screen, belief, rho)
+            how = raised if (raised is not None and label != "continued") else None
+            sol, verdict = self._solve_judged(p, own, first.w, (first.lam_x, first.lam_g), cap - screen, belief,
+                                              rho, how)
             iterations += sol.iterations
             tried.append((label, sol, verdict))
         return tried, iterations
+
+    def _raised(self, p: np.ndarray, limit: float):
+        """With :attr:`impatient`: ``(slack, judge limits, thresholds)`` for the tactical guesses,
+        whose plans may leave the merge lane under the raised thresholds (:meth:`limits`): the
+        NLP's bound and the judge's limit (``limit``, e.g. a coarse plan's) raised in proportion
+        to each part's threshold. ``None``: not impatient (the paper's drivers)."""
+        if not self.impatient:
+            return None
+        rho = self.params.rho
+        raised = self.limits(True)
+        slack = self._bound_fraction * (raised - rho)
+        return slack, limit * raised / rho, raised
+
+    def _solve_judged(self, p, own, w0, lam, cap, belief, limit, raised):
+        """:meth:`_solve_one`; with ``raised`` (:meth:`_raised`) under the raised thresholds, a plan
+        that does not leave the merge lane then judged by the driver's own. Records the thresholds
+        each accepted solution was accepted under (for the continued plan's risk check)."""
+        if raised is None:
+            sol, verdict = self._solve_one(p, own, w0, lam, cap, belief, limit)
+            if verdict[1]:
+                self._accepted_under[id(sol)] = None
+            return sol, verdict
+        slack, judge_limits, thresholds = raised
+        sol, verdict = self._solve_one(p, own, w0, lam, cap, belief, judge_limits, tuple(slack))
+        converged, acceptable, states = verdict
+        if acceptable and not self.leaves_merge_lane(states):
+            # a plan that stays must keep the driver's own NLP bound: with the raised one it would
+            # creep towards the lane end (where the lane end's risk binds) while it waits
+            own_bound = self._bound_fraction * self.params.rho + STAY_BOUND_TOL
+            acceptable = bool(np.all(np.asarray(self.evaluate(states[1:], belief)) <= min(limit, own_bound)))
+            verdict = (converged, acceptable, states)
+            thresholds = None
+        if acceptable:
+            self._accepted_under[id(sol)] = thresholds
+        return sol, verdict
 
     def _nearest_lane_centre(self, x_m: float) -> float:
         """The lane centre the continued plan's tail holds: the one nearest the plan's end.
@@ -409,6 +497,7 @@ class CEIDriver:
                     best = (score, states, inputs, target)
         _, self.plan_states, self.plan_inputs, self.tail_target_x_m = best
         self._last_solution = None
+        self._plan_limits = None
         self.emergency_last = True
         self.emergencies += 1
 
@@ -434,9 +523,11 @@ class CEIDriver:
             self._continue_plan(own)
             self._steps_since_solve += 1
             risk = self.evaluate(self.plan_states[1:], belief)
-            if self.emergency_last:
+            if self.emergency_last and self.replan_requested:
+                reason = "requested"  # the caller's waiting merger looks for a gap, emergency or not
+            elif self.emergency_last:
                 reason = "retry"
-            elif max(risk) > self.rho:
+            elif np.any(np.asarray(risk) > (self.limits() if self._plan_limits is None else self._plan_limits)):
                 reason = "risk"
             elif self.params.planner.replan_at_plan_end and self._steps_since_solve >= self._plan_life_steps:
                 reason = "plan_end"

@@ -550,8 +550,14 @@ class Planner:
 
     # -- solving -----------------------------------------------------------------------------
 
-    def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None, max_iter: int | None = None) -> PlanSolution:
+    def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None, max_iter: int | None = None,
+              slack=None) -> PlanSolution:
         """One IPOPT solve from the guess ``w0`` (warm-started with multipliers ``lam = (lam_x, lam_g)``).
+
+        ``slack = (collision, road boundary, lane crossing)``: added to the parameter ``bound`` of
+        that part's rows (``r - bound <= slack``) through the constraints' upper bounds, so that
+        the NLP's functions are the same (a waiting merger's raised thresholds,
+        :class:`~cei_sumo.params.TrafficBehaviourParams`); ``None``: every row ``r <= bound``.
 
         Without multipliers the guess is still warm-started (zero multipliers, small barrier
         parameter, no bound push) when ``planner.warm_start_primal`` is set; otherwise IPOPT's
@@ -563,7 +569,7 @@ class Planner:
         self._cap.limit = max_iter if max_iter is not None else self.params.planner.max_iter
         self._cap.count = 0
         lbw, ubw = self.bounds_of(p)
-        args = dict(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._ubg)
+        args = dict(x0=w0, p=p, lbx=lbw, ubx=ubw, lbg=self._lbg, ubg=self._risk_ubg(slack))
         solver = self._cold
         if lam is None and self.params.planner.warm_start_primal:
             lam = (np.zeros(self.n_w), np.zeros(self._lbg.size))
@@ -575,6 +581,18 @@ class Planner:
         wall = time.perf_counter() - t0
         stats = solver.stats()
         return self._solution(sol, stats, x0, wall, str(stats.get("return_status", "unknown")))
+
+    def _risk_ubg(self, slack) -> np.ndarray:
+        """The constraints' upper bounds: 0 for the dynamics; per risk row ``slack`` of its part
+        (rows: collision, road boundary, lane crossing, then one collision row per extra slot)."""
+        if slack is None or not any(slack):
+            return self._ubg
+        n_risk = int(np.isinf(self._lbg).sum())
+        per_row = n_risk // self.n_risk_rows
+        parts = [slack[0], slack[1], slack[2]] + [slack[0]] * (self.n_risk_rows - 3)
+        ubg = self._ubg.copy()
+        ubg[self._ubg.size - n_risk:] = np.repeat(np.asarray(parts, dtype=float), per_row)
+        return ubg
 
     def _scaled(self, cost):
         """Eq. (1) as the solver sees it: times ``planner.objective_scale`` (:meth:`_solution` unscales it)."""

@@ -165,9 +165,14 @@ class StagePlanner(Planner):
 
     # -- solving -----------------------------------------------------------------------------
 
-    def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None, max_iter: int | None = None) -> PlanSolution:
+    def solve(self, p: np.ndarray, x0: np.ndarray, w0: np.ndarray, lam=None, max_iter: int | None = None,
+              slack=None) -> PlanSolution:
         """One fatrop solve from the primal guess ``w0`` (``lam`` is ignored), capped at
-        ``max_iter`` iterations (default ``planner.max_iter``)."""
+        ``max_iter`` iterations (default ``planner.max_iter``). Raised thresholds (``slack``, a
+        waiting merger's impatience in traffic) are the IPOPT planners' only."""
+        if slack is not None and any(slack):
+            raise NotImplementedError("planner.solver = 'fatrop' does not take per-part risk slack "
+                                      "(the traffic behaviours' impatience): use solver = 'ipopt'")
         hist = self._steer_history(p)
         w0 = np.array(w0, dtype=float)
         lbw, ubw = (b.copy() for b in self.bounds_of(p))

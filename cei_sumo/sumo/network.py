@@ -140,8 +140,15 @@ def read_merge_areas(path: str | Path) -> tuple[MergeFrame, ...]:
         listed = "; ".join(f"{s.where}: {s.reason}" for s in skipped[:LISTED_CANDIDATES])
         more = f" (and {len(skipped) - LISTED_CANDIDATES} more; cei-sumo net inspect lists them)" \
             if len(skipped) > LISTED_CANDIDATES else ""
-        warnings.warn(f"{path}: merge area(s) skipped: {listed}{more}", stacklevel=2)
+        message = f"{path}: merge area(s) skipped: {listed}{more}"
+        if message not in _WARNED:  # once per process: a traffic run and its plugin both read the net
+            _WARNED.add(message)
+            warnings.warn(message, stacklevel=2)
     return found.areas
+
+
+_WARNED: set[str] = set()
+"""The skipped-areas warnings already given in this process."""
 
 
 def read_merge_network(path: str | Path) -> MergeFrame:
