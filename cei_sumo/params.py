@@ -578,10 +578,11 @@ class TrafficBehaviourParams(_Checked):
     yield_range_m: float = 200.0
     """Farthest a yielding driver may be behind the merger (rear to front), m: at 30 m/s and
     3 m/s^2 a driver needs 150 m to yield to a standing merger."""
-    waiting_replan_s: float = 0.5
+    waiting_replan_s: float = 1.0
     """A waiting merger replans at least this often, whatever its risk: it keeps looking for a
     gap (a standing plan below the threshold, raised by impatience, would otherwise last its
-    whole horizon), s."""
+    whole horizon), s. Each look solves every tactical guess; on the dense 94 m lane (300 s,
+    seed 1) 0.5 s gave 54 merged, 1 stalled at 0.41x real time, 1.0 s 58 merged, none stalled, 1.07x."""
     impatience_after_s: float = 2.0
     """Waiting time before the threshold starts rising, s."""
     rho_raise_per_s: float = 0.03

@@ -28,7 +28,7 @@ from .stats import mean_interval
 
 METRICS = (("throughput_veh_per_h", "throughput (veh/h)", ".0f"), ("mean_delay_s", "mean delay (s)", ".2f"),
            ("ramp_mean_delay_s", "ramp vehicles' mean delay (s)", ".2f"), ("mean_speed_mps", "mean speed (m/s)", ".2f"))
-COUNTS = ("cei_vehicles", "cei_merges", "cei_collisions", "sumo_collisions", "teleports")
+COUNTS = ("cei_vehicles", "cei_merges", "cei_merged", "merges_stalled", "cei_collisions", "sumo_collisions", "teleports")
 SHARE_FREE = ("grid.flows.cei_share", "grid.seed")
 
 
@@ -141,14 +141,21 @@ def markdown(nums: dict, runs: pd.DataFrame, fig: Path) -> str:
         for share, e in per_share.items():
             if share != 0.0 and f"{METRICS[0][0]}_minus_share0" in e:
                 lines.append(f"| {share:g} | " + " | ".join(_ci(e[f"{c}_minus_share0"], f) for c, _, f in METRICS) + " |")
-        lines += ["", "| CEI share | CEI vehicles | CEI merges | CEI collisions | SUMO collisions | teleports | "
-                      "real-time factor (pooled; slowest run) | steps/s (pooled) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        lines += ["", "| CEI share | CEI vehicles | CEI merges | merged by the model | stalled (handed to SUMO) | "
+                      "CEI collisions | SUMO collisions | teleports | real-time factor (pooled; slowest run) | "
+                      "steps/s (pooled) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for share, e in per_share.items():
-            lines.append(f"| {share:g} | {e['cei_vehicles']} | {e['cei_merges']} | {e['cei_collisions']} | "
+            lines.append(f"| {share:g} | {e['cei_vehicles']} | {e['cei_merges']} | {e['cei_merged']} | "
+                         f"{e['merges_stalled']} | {e['cei_collisions']} | "
                          f"{e['sumo_collisions']} | {e['teleports']} | {e['real_time_factor_pooled']:.2f}× "
                          f"({e['real_time_factor_min']:.2f}×) | {e['steps_per_s_pooled']:.0f} |")
         lines.append("")
+    lines.append("CEI merges: driven vehicles, both roles (through-lane drivers too); merged by the model: "
+                 "merging vehicles the model drove into the through lane; stalled: merging vehicles handed to "
+                 "SUMO after standing in the merge lane (the stall safety net). Share 0 is SUMO alone: its ramp "
+                 "delay is SUMO's own.")
+    lines.append("")
     lines.append("Real-time factors (simulated time / wall time, planner build excluded) and steps/s are pooled "
                  "over the runs of a share; wall-clock measurements of the machine that ran the batch.")
     return "\n".join(lines) + "\n"
