@@ -4,7 +4,10 @@ on the motorway and 600 veh/h on the ramp, every ramp vehicle CEI, in a user's o
 
 With the paper's drivers alone (``behaviour="paper"``) 17 of 47 mergers stalled in 300 s on such a
 road; with the traffic behaviours (:class:`~cei_sumo.params.TrafficBehaviourParams`: yielding
-through drivers, impatient waiting mergers, the default) none may stall and none may collide.
+through drivers, waiting mergers that look for a gap and grow impatient, the default) none may
+stall and none may collide. Before the waiting merger compared every guess and raised only the
+thresholds of plans that leave the lane, 7 of 18 finished mergers stalled in the 150 s case, with
+2 CEI collisions between queued mergers.
 """
 
 from __future__ import annotations
@@ -50,9 +53,6 @@ def test_dense_motorway_short_acceleration_lane_every_ramp_vehicle_cei(tmp_path:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="not reached yet: in 150 s 7 of 18 finished mergers still stalled (2 CEI "
-                   "collisions between queued mergers); once two mergers queue at the lane end, yielding and "
-                   "impatience do not restart them (issue 36, measured on the traffic branch)")
 def test_dense_motorway_mergers_that_wait_merge_on_their_own(tmp_path: Path) -> None:
     """Long enough for queues on the ramp: mergers wait at the lane end, through drivers yield."""
     net = build_motorway(tmp_path, lanes=3)
