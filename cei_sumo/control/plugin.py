@@ -50,7 +50,8 @@ touched, except a through-lane vehicle asked to yield to a waiting merger with t
 
 With ``show=True`` the plugin also draws, for every driven vehicle, its plan, its beliefs and its
 perceived risk as polygons (ids ``cei-view:<vehicle id>:...``, :mod:`.sumo.view`;
-docs/getting-started/watching.md has the legend), removed at hand-back and on :meth:`CEIPlugin.detach`. It never moves the user's view.
+docs/getting-started/watching.md has the legend), removed at hand-back and on
+:meth:`CEIPlugin.detach`. It never moves the user's view.
 
 **Hand-back** (and :meth:`CEIPlugin.detach` for an armed vehicle) restores exactly those: the previous lane-change and speed modes, the colour, and
 ``setSpeed(id, -1)`` (SUMO's car-following model chooses the speed again); ``moveToXY`` is

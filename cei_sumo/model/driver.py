@@ -115,11 +115,14 @@ class CEIDriver:
         merge lane (the same impatience: the lane end's risk it accepts to take a gap); 0 in the
         paper's model."""
         self._plan_limits: np.ndarray | None = None
-        self._accepted_under: dict = {}
-        self._bound_fraction = params.planner.constraint_fraction
-        self._looking = False
         """Thresholds ``(collision, road boundary, lane crossing)`` the current plan was accepted
         under (:meth:`limits`); ``None``: the driver's own ``rho`` for each part."""
+        self._accepted_under: dict = {}
+        """This replan's solutions accepted under raised thresholds: ``id(solution) -> thresholds``."""
+        self._bound_fraction = params.planner.constraint_fraction
+        """This replan's NLP bound over ``rho`` (``constraint_fraction``, or ``retry_fraction``)."""
+        self._looking = False
+        """Whether this replan is one the caller requested (a waiting merger looking for a gap)."""
         self.replan_log: list | None = None
         """Set to a list to record every replan's problem (parameters, initial guesses, belief,
         reason) and outcome, for ``python -m cei_sumo.bench optimality``; ``None``: off."""
@@ -412,9 +415,9 @@ class CEIDriver:
         rho, pp = (self.params.rho if limit is None else limit), self.params.planner
         tried, iterations, screened = [], 0, []
         screen = pp.screen_max_iter if getattr(self.planner, "screens", False) else 0
-        raised = self._raised(p, rho)
+        raised = self._raised(rho)
         for w0, lam, label in guesses:
-            how = raised if (raised is not None and label != "continued") else None
+            how = None if label == "continued" else raised
             if screen and label != "continued" and cap > screen:
                 sol, verdict = self._solve_judged(p, own, w0, lam, screen, belief, rho, how)
                 iterations += sol.iterations
@@ -427,14 +430,14 @@ class CEIDriver:
                 return tried, iterations
         if screened:
             label, first, _ = min(screened, key=lambda t: (not t[2][1], t[1].cost))
-            how = raised if (raised is not None and label != "continued") else None
+            how = None if label == "continued" else raised
             sol, verdict = self._solve_judged(p, own, first.w, (first.lam_x, first.lam_g), cap - screen, belief,
                                               rho, how)
             iterations += sol.iterations
             tried.append((label, sol, verdict))
         return tried, iterations
 
-    def _raised(self, p: np.ndarray, limit: float):
+    def _raised(self, limit: float):
         """With :attr:`impatient`: ``(slack, judge limits, thresholds)`` for the tactical guesses,
         whose plans may leave the merge lane under the raised thresholds (:meth:`limits`): the
         NLP's bound and the judge's limit (``limit``, e.g. a coarse plan's) raised in proportion
@@ -451,10 +454,7 @@ class CEIDriver:
         that does not leave the merge lane then judged by the driver's own. Records the thresholds
         each accepted solution was accepted under (for the continued plan's risk check)."""
         if raised is None:
-            sol, verdict = self._solve_one(p, own, w0, lam, cap, belief, limit)
-            if verdict[1]:
-                self._accepted_under[id(sol)] = None
-            return sol, verdict
+            return self._solve_one(p, own, w0, lam, cap, belief, limit)
         slack, judge_limits, thresholds = raised
         sol, verdict = self._solve_one(p, own, w0, lam, cap, belief, judge_limits, tuple(slack))
         converged, acceptable, states = verdict
@@ -465,7 +465,7 @@ class CEIDriver:
             acceptable = bool(np.all(np.asarray(self.evaluate(states[1:], belief)) <= min(limit, own_bound)))
             verdict = (converged, acceptable, states)
             thresholds = None
-        if acceptable:
+        if acceptable and thresholds is not None:
             self._accepted_under[id(sol)] = thresholds
         return sol, verdict
 

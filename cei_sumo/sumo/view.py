@@ -13,8 +13,8 @@ at once when they draw apart and shrinks back slowly (``shrink_per_step``), so t
 not pump. The view is rotated so that the driving direction points to the right.
 
 **What is drawn** (the legend in docs/getting-started/watching.md), per CEI driver, in its role
-colour (merging orange, through blue; :data:`cei_sumo.control.controller.PAIR_COLOURS`; in a run or replay, a
-SUMO-driven vehicle of the pair gets its role colour too):
+colour (merging orange, through blue; :data:`cei_sumo.control.controller.PAIR_COLOURS`; in a run
+or replay, a SUMO-driven vehicle of the pair gets its role colour too):
 
 - **plan**: a line through the planned centre positions (merge frame ``plan_states[1:]``, every
   ``plan_stride`` th point) over its whole horizon, in a darker shade of the role colour,
